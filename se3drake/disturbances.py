@@ -45,10 +45,15 @@ class RandomWrench:
         return np.array([self.force * c] * 3 + [self.torque * c] * 3)
 
 
-def add_disturbance(builder, plant, wrench):
-    """Connect a RandomWrench to ``plant``'s disturbance input; return [(source, seed)]."""
+def add_disturbance(builder, plant, wrench, connect=True):
+    """Connect a RandomWrench to ``plant``'s disturbance input; return [(source, seed)].
+
+    With ``connect=False`` nothing is connected and (port, [(source, seed)]) is
+    returned (the caller sums it with other wrenches, e.g. an actuator's)."""
     wrench = wrench.check()
     port, src = add_uniform_noise(builder, wrench.component_bounds(), wrench.period,
                                   "disturbance")
+    if not connect:
+        return port, [(src, int(wrench.seed))]
     builder.Connect(port, plant.GetInputPort("disturbance"))
     return [(src, int(wrench.seed))]

@@ -27,6 +27,9 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, LogVectorOutput
 
+from .actuator import (CONTROL_NAMES, Allocation, VehicleSignals, add_wrench_sum,
+                       connect_actuator, hover_control)
+from .sample_and_hold import add_channel_delay
 from .systems import (AttitudeExtractor, AttitudeTracker, TranslationalController)
 
 
@@ -50,6 +53,11 @@ class PositionLoop:
     estimator: Any = None
     #: (RandomSource, seed) pairs of the noise and disturbance sources.
     random_sources: list = field(default_factory=list)
+    #: the Actuator and Allocation blocks (None without an actuator).
+    actuator: Any = None
+    allocation: Any = None
+    #: the SampleAndHoldDelay block (None without one).
+    sample_and_hold: Any = None
 
     def seed_random_sources(self, root_context):
         """Give every noise/disturbance source its explicit seed (reproducible runs)."""
@@ -129,7 +137,8 @@ class _Renamed:
 def build_position_loop(plant, translational, extraction, tracker, *,
                         target_position=(0.0, 0.0, 0.0), target_input=False, log=True,
                         log_period: Optional[float] = 0.0, builder=None,
-                        estimator=None, sensors=None, disturbance=None):
+                        estimator=None, sensors=None, disturbance=None,
+                        actuator=None, sample_and_hold=None, cut_sample_and_hold=False):
     """Connect plant, translational stage, attitude extraction and tracker.
 
     Args:
@@ -158,6 +167,18 @@ def build_position_loop(plant, translational, extraction, tracker, *,
             used only with an estimator.
         disturbance: a :class:`~se3drake.disturbances.RandomWrench` into the plant's
             ``disturbance`` input.
+        actuator: None (the tracker's u drives the plant), or an actuator model
+            (:mod:`se3drake.actuator`): then the tracker's u is the *desired* u_d, an
+            ``allocation`` block turns it into physical commands and an ``actuator``
+            block (with its own states: rotor speeds, ...) turns those into the u and
+            extra wrench the plant receives.
+        sample_and_hold: a :class:`~se3drake.sample_and_hold.SampleAndHold`: a
+            SampleAndHoldDelay (named ``sample_and_hold``) on the named channels of
+            the commands (the actuator's, or u's when there is no actuator).
+        cut_sample_and_hold: open the loop at the sample-and-hold for a sampled-data
+            analysis: no SampleAndHoldDelay; the diagram gets the input ``hold_output``
+            (the held channels) and the output ``hold_input`` (what the block would
+            sample).  ``PositionLoop.sample_and_hold`` is then the PassThrough.
     Returns:
         PositionLoop.
     Raises:
@@ -193,9 +214,12 @@ def build_position_loop(plant, translational, extraction, tracker, *,
         est, est_sources = _estimator_signals(estimator, sensors, plant, b)
         sources += est_sources
         signals["rotational_state"] = est.GetOutputPort("attitude_estimate")
+    wrenches = []
     if disturbance is not None:
         from .disturbances import add_disturbance
-        sources += add_disturbance(b, plant, disturbance)
+        port, srcs = add_disturbance(b, plant, disturbance, connect=False)
+        wrenches.append(port)
+        sources += srcs
     b.Connect(signals["translational_state"], tr.GetInputPort("translational_state"))
     b.Connect(signals["rotational_state"], tr.GetInputPort("rotational_state"))
     b.Connect(tr.GetOutputPort("tx_jet"), ex.GetInputPort("tx_jet"))
@@ -203,7 +227,38 @@ def build_position_loop(plant, translational, extraction, tracker, *,
               tk.GetInputPort("attitude_reference"))
     att = "quaternion_state" if tk.representation == "quaternion" else "rotational_state"
     b.Connect(signals[att], tk.GetInputPort("attitude_state"))
-    b.Connect(tk.GetOutputPort("control"), plant.GetInputPort("control"))
+    act = alloc = hold = None
+    command_port = tk.GetOutputPort("control")
+    if actuator is None:
+        names = CONTROL_NAMES
+        if sample_and_hold is not None:
+            u0 = hover_control(plant.mass, plant.gravity)
+            command_port, hold, hold_in = add_channel_delay(
+                b, command_port, names, sample_and_hold, u0, cut=cut_sample_and_hold)
+        b.Connect(command_port, plant.GetInputPort("control"))
+    else:
+        act = connect_actuator(b, plant, actuator, signals["translational_state"])
+        model = act.model
+        alloc = b.AddSystem(Allocation(model))
+        alloc.set_name("allocation")
+        b.Connect(command_port, alloc.GetInputPort("control"))
+        b.Connect(act.GetOutputPort("actuator_state"), alloc.GetInputPort("actuator_state"))
+        b.Connect(signals["translational_state"], alloc.GetInputPort("translational_state"))
+        b.Connect(signals["rotational_state"], alloc.GetInputPort("rotational_state"))
+        command_port = alloc.GetOutputPort("command")
+        if sample_and_hold is not None:
+            c0 = hover_command(model, plant)
+            command_port, hold, hold_in = add_channel_delay(
+                b, command_port, model.command_names, sample_and_hold, c0,
+                cut=cut_sample_and_hold)
+        b.Connect(command_port, act.GetInputPort("command"))
+        wrenches.append(act.GetOutputPort("wrench"))
+    add_wrench_sum(b, plant, wrenches)
+    if hold is not None and cut_sample_and_hold:
+        if not own:
+            raise ValueError("build_position_loop: cut_sample_and_hold needs its own builder")
+        b.ExportInput(hold.get_input_port(0), "hold_output")
+        b.ExportOutput(hold_in, "hold_input")
     if own and getattr(tr, "target_input", False):
         b.ExportInput(tr.GetInputPort("target_position"), "target_position")
     loggers = {}
@@ -213,10 +268,30 @@ def build_position_loop(plant, translational, extraction, tracker, *,
         loggers["control"] = LogVectorOutput(tk.GetOutputPort("control"), b, p)
         loggers["state"].set_name("state_logger")
         loggers["control"].set_name("control_logger")
+        if act is not None:
+            for key, port in (("command", alloc.GetOutputPort("command")),
+                              ("applied_command", command_port),
+                              ("clipped", alloc.GetOutputPort("clipped")),
+                              ("actuator_state", act.GetOutputPort("actuator_state")),
+                              ("applied_control", act.GetOutputPort("control"))):
+                loggers[key] = LogVectorOutput(port, b, p)
+                loggers[key].set_name(f"{key}_logger")
+        elif hold is not None:
+            loggers["applied_control"] = LogVectorOutput(command_port, b, p)
+            loggers["applied_control"].set_name("applied_control_logger")
         if est is not None and est.HasOutputPort("filter_state"):
             loggers["estimator"] = LogVectorOutput(est.GetOutputPort("filter_state"), b, p)
             loggers["estimator"].set_name("estimator_logger")
     diagram = b.Build() if own else None
     if diagram is not None:
         diagram.set_name("position_loop")
-    return PositionLoop(diagram, plant, tr, ex, tk, loggers, est, sources)
+    return PositionLoop(diagram, plant, tr, ex, tk, loggers, est, sources, act, alloc, hold)
+
+
+def hover_command(model, plant):
+    """The physical command that holds hover (u = (m g, 0, 0, 0)) in steady state."""
+    import numpy as np
+    u0 = hover_control(plant.mass, plant.gravity)
+    s0 = np.asarray(model.equilibrium_state(u0), dtype=float)
+    veh = VehicleSignals(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
+    return np.asarray(model.allocate(u0, s0, veh)[0], dtype=float)

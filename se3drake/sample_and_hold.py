@@ -121,3 +121,88 @@ def SampleAndHoldDelay_(T):
 
 
 SampleAndHoldDelay = SampleAndHoldDelay_[None]
+
+
+from dataclasses import dataclass, field  # noqa: E402  (scenario schema below)
+
+
+@dataclass
+class SampleAndHold:
+    """Scenario block: a :class:`SampleAndHoldDelay` on some channels of the command.
+
+    Placed between the controller and the vehicle: on the actuator's commands when the
+    scenario has an ``actuator`` (names from its ``command_names``, e.g. ``rx, ry`` of
+    the coaxial helicopter, Section 6.3), otherwise on u = (u1, u2, u3, u4).
+
+    Attributes:
+        period: h (s), the sampling period (Section 6.3: 0.03 s).
+        delay: d (s), any d >= 0 (Section 6.3: 0.2 s).
+        channels: names of the delayed channels (empty: all).
+    """
+    period: float = 0.03
+    delay: float = 0.2
+    channels: list[str] = field(default_factory=list)
+
+    def check(self, names=None):
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"sample_and_hold.period must be > 0, got {self.period}")
+        if not (np.isfinite(self.delay) and self.delay >= 0):
+            raise ValueError(f"sample_and_hold.delay must be >= 0, got {self.delay}")
+        if names is not None:
+            from .actuator import channel_indices
+            channel_indices(names, self.channels)
+        return self
+
+    def indices(self, names):
+        """Indices of the delayed channels in ``names`` (all when ``channels`` is empty)."""
+        from .actuator import channel_indices
+        return list(range(len(names))) if not self.channels else channel_indices(
+            names, self.channels)
+
+
+def add_channel_delay(builder, source_port, names, spec: SampleAndHold, initial_output=None,
+                      name="sample_and_hold", cut=False):
+    """Insert a SampleAndHoldDelay on the channels ``spec.channels`` of ``source_port``.
+
+    The untouched channels pass through (Drake Demultiplexer/Multiplexer, C++).
+    With ``cut=True`` (sampled-data analysis) the loop is opened where the block would
+    be: a ``PassThrough`` named ``<name>_cut`` stands in for it and the caller exports
+    its input (the held signal, "hold_output") and the block's would-be input
+    ("hold_input").
+    Returns (output port carrying all channels, the SampleAndHoldDelay or PassThrough,
+    the port that feeds the block).
+    """
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer, PassThrough
+    spec.check(names)
+    n = len(names)
+    idx = spec.indices(names)
+    y0 = None if initial_output is None else np.asarray(initial_output, dtype=float)[idx]
+    if cut:
+        hold = builder.AddSystem(PassThrough(len(idx)))
+        hold.set_name(f"{name}_cut")
+    else:
+        hold = builder.AddSystem(SampleAndHoldDelay(len(idx), spec.period, spec.delay, y0))
+        hold.set_name(name)
+    hold.channel_indices = idx
+    if len(idx) == n and idx == list(range(n)):
+        if not cut:
+            builder.Connect(source_port, hold.get_input_port(0))
+        return hold.get_output_port(0), hold, source_port
+    split = builder.AddSystem(Demultiplexer(n, 1))
+    split.set_name(f"{name}_split")
+    builder.Connect(source_port, split.get_input_port(0))
+    gather = builder.AddSystem(Multiplexer([1] * len(idx)))
+    gather.set_name(f"{name}_gather")
+    for k, i in enumerate(idx):
+        builder.Connect(split.get_output_port(i), gather.get_input_port(k))
+    if not cut:
+        builder.Connect(gather.get_output_port(0), hold.get_input_port(0))
+    spread = builder.AddSystem(Demultiplexer(len(idx), 1))
+    spread.set_name(f"{name}_spread")
+    builder.Connect(hold.get_output_port(0), spread.get_input_port(0))
+    join = builder.AddSystem(Multiplexer([1] * n))
+    join.set_name(f"{name}_join")
+    for i in range(n):
+        port = spread.get_output_port(idx.index(i)) if i in idx else split.get_output_port(i)
+        builder.Connect(port, join.get_input_port(i))
+    return join.get_output_port(0), hold, gather.get_output_port(0)

@@ -29,6 +29,7 @@ from .attitude_extraction import QuaternionExtraction, RotationExtraction
 from .attitude_stabilizer import ModifiedTrace, QuaternionPD
 from .complementary_filter import ComplementaryFilter, MeasuredState
 from .disturbances import RandomWrench
+from .sample_and_hold import SampleAndHold
 from .sensors import SensorSuite
 from .geometric_tracker import LeeGeometric
 from .geometry import STANDARD_GRAVITY
@@ -100,6 +101,8 @@ class Scenario:
     #: None: the stages read the true state; !MeasuredState: the raw measurements;
     #: !ComplementaryFilter: the filter (4.9), the loop of Theorem 4.4.1.
     estimator: Optional[Union[ComplementaryFilter, MeasuredState]] = None
+    #: a sample-and-hold delay on named command channels (Section 6.3's moving mass).
+    sample_and_hold: Optional[SampleAndHold] = None
 
 
 class ScenarioError(ValueError):
@@ -263,6 +266,11 @@ def validate(sc: Scenario):
                              f"{type(sc.tracker).__name__} works on quaternions")
         if isinstance(sc.estimator, ComplementaryFilter):
             sc.estimator.check()
+    if sc.sample_and_hold is not None:
+        from .actuator import CONTROL_NAMES
+        names = (sc.actuator.command_names if getattr(sc, "actuator", None) is not None
+                 else CONTROL_NAMES)
+        sc.sample_and_hold.check(names)
     s = sc.simulation
     if not s.duration > 0:
         raise ValueError(f"simulation.duration must be > 0, got {s.duration}")

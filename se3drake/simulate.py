@@ -43,6 +43,10 @@ def build(scenario: Scenario, log=True):
         extra.update(estimator=scenario.estimator, sensors=scenario.sensors)
     if scenario.disturbance is not None:
         extra.update(disturbance=scenario.disturbance)
+    if getattr(scenario, "actuator", None) is not None:
+        extra.update(actuator=scenario.actuator)
+    if scenario.sample_and_hold is not None:
+        extra.update(sample_and_hold=scenario.sample_and_hold)
     return build_position_loop(plant, scenario.translational, scenario.extraction,
                                scenario.tracker, target_position=scenario.target_position,
                                log=log, log_period=scenario.simulation.log_period, **extra)

@@ -35,15 +35,18 @@ zero exactly where zeta = 0 or cos(phi) = 0 (the factor (dh1 x dh2) . mu =
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake import symbolic as sym
-from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._system import SingularConfigurationError, describe_state
-from .geometry import STANDARD_GRAVITY, euler_rate_matrix, euler_rate_matrix_inverse, \
+from ._system import SingularConfigurationError, describe_state, scalar_value, values
+from .geometry import STANDARD_GRAVITY, cross, euler_rate_matrix, euler_rate_matrix_inverse, \
     euler_to_rotation
 from .paths import PathSpec, compile_expressions
 
@@ -69,11 +72,105 @@ def gains_from_poles(poles):
     return np.asarray(c[1:][::-1], dtype=float)
 
 
+# --------------------------------------------------------------------------
+# Scalar-type helpers (float / AutoDiffXd / Expression)
+# --------------------------------------------------------------------------
+def state_array(chi):
+    """chi as a float array, or an object array when it holds AutoDiffXd / Expression."""
+    if isinstance(chi, np.ndarray) and (chi.dtype == float or chi.dtype == object):
+        return chi
+    a = np.asarray(chi)
+    return a if a.dtype == object else a.astype(float)
+
+
+def scalar_kind(a):
+    """"float", "autodiff" or "symbolic" (of the first non-float entry of an array)."""
+    a = np.asarray(a)
+    if a.dtype != object:
+        return "float"
+    for e in a.flat:
+        if isinstance(e, AutoDiffXd):
+            return "autodiff"
+        if isinstance(e, (sym.Expression, sym.Variable)):
+            return "symbolic"
+    return "float"
+
+
+def _where(t):
+    v = None if t is None else scalar_value(t)
+    return f" at t = {v:.6g} s" if v is not None else ""
+
+
+def solve_generic(A, b):
+    """x with A x = b for a small square A of any scalar type that has values
+    (float, AutoDiffXd): Gaussian elimination with partial pivoting, the pivot chosen
+    on the values; every operation is arithmetic, so AutoDiffXd derivatives are exact.
+    """
+    n = len(b)
+    M = [list(A[i]) + [b[i]] for i in range(n)]
+    for k in range(n):
+        p = max(range(k, n), key=lambda i: abs(scalar_value(M[i][k])))
+        if p != k:
+            M[k], M[p] = M[p], M[k]
+        piv = M[k][k]
+        for i in range(k + 1, n):
+            if scalar_value(M[i][k]) == 0.0 and not _has_gradient(M[i][k]):
+                continue
+            f = M[i][k] / piv
+            Mi, Mk = M[i], M[k]
+            for jj in range(k + 1, n + 1):
+                Mi[jj] = Mi[jj] - f * Mk[jj]
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        s = M[i][n]
+        for jj in range(i + 1, n):
+            s = s - M[i][jj] * x[jj]
+        x[i] = s / M[i][i]
+    return np.array(x, dtype=object)
+
+
+def _has_gradient(e):
+    return isinstance(e, AutoDiffXd) and np.any(e.derivatives() != 0)
+
+
+def det_generic(M):
+    """Determinant by cofactor expansion along the first row (branch-free, any scalar)."""
+    n = len(M)
+    if n == 1:
+        return M[0][0]
+    if n == 2:
+        return M[0][0] * M[1][1] - M[0][1] * M[1][0]
+    out = 0.0
+    for jj in range(n):
+        minor = [[M[i][k] for k in range(n) if k != jj] for i in range(1, n)]
+        term = M[0][jj] * det_generic(minor)
+        out = out + term if jj % 2 == 0 else out - term
+    return out
+
+
+def solve_cramer(A, b):
+    """x with A x = b by Cramer's rule (no branch on values: works on Expression)."""
+    n = len(b)
+    A = [list(r) for r in A]
+    d = det_generic(A)
+    x = []
+    for jj in range(n):
+        Aj = [[b[i] if k == jj else A[i][k] for k in range(n)] for i in range(n)]
+        x.append(det_generic(Aj) / d)
+    return np.array(x, dtype=object)
+
+
 class Taylor:
-    """Truncated Taylor series in time, normalised coefficients c_k = x^(k)/k! (floats).
+    """Truncated Taylor series in time, normalised coefficients c_k = x^(k)/k!.
 
     Exact Taylor-mode differentiation: a user's numpy callable evaluated on
-    Taylor objects returns the time derivatives of its value along the jet."""
+    Taylor objects returns the time derivatives of its value along the jet.  The
+    coefficients may be floats, ``AutoDiffXd`` or ``pydrake.symbolic.Expression``
+    (no coercion: every operation is a polynomial recursion in the coefficients
+    plus one call of the numpy function on the value ``c[0]``), so the same code
+    gives exact derivatives with respect to the state under ``AutoDiffXd``.
+    Besides + - * / ** it implements the numpy methods ``sqrt exp log sin cos tan
+    tanh arctan arcsin arccos arctan2`` and ``abs`` (so ``np.sin(t)`` etc. work)."""
 
     __slots__ = ("c",)
     __array_priority__ = 1000
@@ -83,28 +180,31 @@ class Taylor:
 
     @staticmethod
     def _lift(o, n):
-        return o.c if isinstance(o, Taylor) else [float(o)] + [0.0] * (n - 1)
+        return o.c if isinstance(o, Taylor) else [o] + [0.0] * (n - 1)
 
     def __add__(self, o):
-        b = self._lift(o, len(self.c))
-        return Taylor([p + q for p, q in zip(self.c, b)])
+        if not isinstance(o, Taylor):
+            return Taylor([self.c[0] + o] + self.c[1:])
+        return Taylor([p + q for p, q in zip(self.c, o.c)])
 
     __radd__ = __add__
 
     def __neg__(self):
         return Taylor([-p for p in self.c])
 
+    def __pos__(self):
+        return self
+
     def __sub__(self, o):
-        b = self._lift(o, len(self.c))
-        return Taylor([p - q for p, q in zip(self.c, b)])
+        if not isinstance(o, Taylor):
+            return Taylor([self.c[0] - o] + self.c[1:])
+        return Taylor([p - q for p, q in zip(self.c, o.c)])
 
     def __rsub__(self, o):
-        b = self._lift(o, len(self.c))
-        return Taylor([q - p for p, q in zip(self.c, b)])
+        return Taylor([o - self.c[0]] + [-p for p in self.c[1:]])
 
     def __mul__(self, o):
         if not isinstance(o, Taylor):
-            o = float(o)
             return Taylor([p * o for p in self.c])
         a, b = self.c, o.c
         return Taylor([sum(a[i] * b[k - i] for i in range(k + 1)) for k in range(len(a))])
@@ -113,7 +213,6 @@ class Taylor:
 
     def __truediv__(self, o):
         if not isinstance(o, Taylor):
-            o = float(o)
             return Taylor([p / o for p in self.c])
         a, b = self.c, o.c
         q = []
@@ -125,10 +224,18 @@ class Taylor:
         return Taylor(self._lift(o, len(self.c))) / self
 
     def __pow__(self, p):
-        p = float(p)
+        if isinstance(p, Taylor):
+            return (self.log() * p).exp()
+        try:
+            p = float(p)
+        except TypeError:           # a non-constant AutoDiffXd / Expression exponent
+            return (self.log() * p).exp()
         if p == int(p) and 0 <= p <= 8:
-            out = Taylor([1.0] + [0.0] * (len(self.c) - 1))
-            for _ in range(int(p)):
+            n = int(p)
+            if n == 0:
+                return Taylor([1.0] + [0.0] * (len(self.c) - 1))
+            out = self
+            for _ in range(n - 1):
                 out = out * self
             return out
         a = self.c
@@ -137,6 +244,9 @@ class Taylor:
             y.append(sum((p * j - (k - j)) * a[j] * y[k - j] for j in range(1, k + 1))
                      / (k * a[0]))
         return Taylor(y)
+
+    def __rpow__(self, o):
+        return (self * np.log(o)).exp()
 
     def sqrt(self):
         return self ** 0.5
@@ -155,6 +265,22 @@ class Taylor:
     def cos(self):
         return self._sincos()[1]
 
+    def _tan_like(self, f0, sign):
+        # t = f(a) with t' = (1 + sign t^2) a'  (tan: sign = +1, tanh: sign = -1)
+        a = self.c
+        t = [f0(a[0])]
+        q = [1.0 + sign * t[0] * t[0]]
+        for k in range(1, len(a)):
+            t.append(sum(j * a[j] * q[k - j] for j in range(1, k + 1)) / k)
+            q.append(sign * sum(t[i] * t[k - i] for i in range(k + 1)))
+        return Taylor(t)
+
+    def tan(self):
+        return self._tan_like(np.tan, 1.0)
+
+    def tanh(self):
+        return self._tan_like(np.tanh, -1.0)
+
     def exp(self):
         a = self.c
         e = [np.exp(a[0])]
@@ -169,16 +295,56 @@ class Taylor:
             out.append((a[k] - sum(j * out[j] * a[k - j] for j in range(1, k)) / k) / a[0])
         return Taylor(out)
 
+    # inverse functions: f(a) = f(a0) + integral of f'(a) a' dt
+    def _dot(self):
+        return Taylor([k * self.c[k] for k in range(1, len(self.c))])
+
+    def _head(self):
+        return Taylor(self.c[:-1])
+
+    @staticmethod
+    def _integrate(v0, w):
+        return Taylor([v0] + [w.c[k - 1] / k for k in range(1, len(w.c) + 1)])
+
+    def arctan(self):
+        if len(self.c) == 1:
+            return Taylor([np.arctan(self.c[0])])
+        a = self._head()
+        return self._integrate(np.arctan(self.c[0]), self._dot() / (1.0 + a * a))
+
+    def arcsin(self):
+        if len(self.c) == 1:
+            return Taylor([np.arcsin(self.c[0])])
+        a = self._head()
+        return self._integrate(np.arcsin(self.c[0]), self._dot() / (1.0 - a * a) ** 0.5)
+
+    def arccos(self):
+        s = self.arcsin()
+        return Taylor([np.arccos(self.c[0])] + [-p for p in s.c[1:]])
+
+    def arctan2(self, o):
+        """atan2(self, o) (numpy calls ``y.arctan2(x)`` for ``np.arctan2(y, x)``)."""
+        n = len(self.c)
+        x = Taylor(self._lift(o, n))
+        v0 = np.arctan2(self.c[0], x.c[0])
+        if n == 1:
+            return Taylor([v0])
+        y0, x0 = self._head(), x._head()
+        return self._integrate(v0, (x0 * self._dot() - y0 * x._dot()) / (x0 * x0 + y0 * y0))
+
     def __abs__(self):
-        return self if self.c[0] >= 0 else -self
+        s = self.c[0] >= 0
+        if isinstance(s, (bool, np.bool_)):
+            return self if s else -self
+        return self * (self.c[0] / abs(self.c[0]))   # symbolic: sign(c0) as c0/|c0|
 
     def derivative(self, k):
         """d^k/dt^k of the value."""
-        return self.c[k] * float(np.prod(range(1, k + 1)))
+        return self.c[k] * float(math.factorial(k))
 
 
 def _taylor_value(v, n):
-    return v if isinstance(v, Taylor) else Taylor([float(v)] + [0.0] * (n - 1))
+    return v if isinstance(v, Taylor) else Taylor([v] + [0.0] * (n - 1))
 
 
 class PathFollowingLaw:
@@ -220,29 +386,37 @@ class PathFollowingLaw:
             o += r
         self._grad = compile_expressions(path.expr["dH"].reshape(6), path.symbols,
                                          scalar="numpy")
+        self._e3 = np.array([0.0, 0.0, 1.0])
+        self._ge3 = self.gravity * self._e3
+        hat_e3 = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 0]])
+        self._hat_e3_Ji = hat_e3 @ self.inertia_inv
 
     # ----------------------------------------------------------------------
     def jets(self, chi):
-        """Position jet pieces: x, v, a, j, s0 (drift snap), S (d snap / d ubar), R."""
-        chi = np.asarray(chi, dtype=float)
+        """Position jet pieces: x, v, a, j, s0 (drift snap), S (d snap / d ubar), R, dW0.
+
+        Any scalar type: ``chi`` is a float array or an object array of AutoDiffXd /
+        Expression (see :func:`state_array`)."""
+        chi = state_array(chi)
         m = self.mass
         x, v, Phi, W, z, zd = chi[0:3], chi[3:6], chi[6:9], chi[9:12], chi[12], chi[13]
         R = euler_to_rotation(Phi)
-        e3 = np.array([0.0, 0.0, 1.0])
         Re3 = R[:, 2]
-        Wxe3 = np.array([W[1], -W[0], 0.0])
+        Wxe3 = np.array([W[1], -W[0], 0.0 * W[0]])
         J, Ji = self.inertia, self.inertia_inv
-        dW0 = -Ji @ np.cross(W, J @ W)
-        a = self.gravity * e3 - (z / m) * Re3
-        j = -(zd * Re3 + z * R @ Wxe3) / m
-        s0 = -(2 * zd * R @ Wxe3 + z * R @ np.cross(W, Wxe3) + z * R @ np.cross(dW0, e3)) / m
-        S = np.zeros((3, 4))
+        dW0 = -Ji @ cross(W, J @ W)
+        a = self._ge3 - (z / m) * Re3
+        RWxe3 = R @ Wxe3
+        j = -(zd * Re3 + z * RWxe3) / m
+        s0 = -(2 * zd * RWxe3 + z * (R @ (cross(W, Wxe3) + cross(dW0, self._e3)))) / m
+        S = np.empty((3, 4), dtype=chi.dtype)
         S[:, 0] = -Re3 / m
-        hat_e3 = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 0]])
-        S[:, 1:4] = (z / m) * R @ hat_e3 @ Ji
+        S[:, 1:4] = (z / m) * (R @ self._hat_e3_Ji)
         return x, v, a, j, s0, S, R, dW0
 
     def _outputs_taylor(self, x, v, a, j, s, order):
+        """h1, h2, h3, beta, mu, grad (h1, h2) as Taylor series of the given order."""
+        x, v, a, j, s = x.tolist(), v.tolist(), a.tolist(), j.tolist(), s.tolist()
         X = [Taylor([x[i], v[i], a[i] / 2, j[i] / 6, s[i] / 24][:order + 1]) for i in range(3)]
         n = order + 1
         p = self.path
@@ -250,7 +424,7 @@ class PathFollowingLaw:
         h2 = _taylor_value(p.h2(X), n)
         al = _taylor_value(p.alpha(X), n)
         be = _taylor_value(p.beta(X), n)
-        g = [_taylor_value(q, n) for q in self._grad(np.array(X, dtype=object))]
+        g = [_taylor_value(q, n) for q in self._grad(X)]
         g1, g2 = g[0:3], g[3:6]
         c = [g1[1] * g2[2] - g1[2] * g2[1], g1[2] * g2[0] - g1[0] * g2[2],
              g1[0] * g2[1] - g1[1] * g2[0]]
@@ -259,14 +433,15 @@ class PathFollowingLaw:
         V = [Taylor([v[i], a[i], j[i] / 2, s[i] / 6][:order + 1] + [0.0] * max(0, order - 3))
              for i in range(3)]
         h3 = mu[0] * V[0] + mu[1] * V[1] + mu[2] * V[2] - al
-        return h1, h2, h3, be, mu
+        return h1, h2, h3, be, mu, g
 
     def evaluate(self, chi):
-        """(xi (13), b (4), D (4x4)) at chi (floats)."""
-        chi = np.asarray(chi, dtype=float)
+        """(xi (13), b (4), D (4x4)) at chi, of chi's scalar type (float, AutoDiffXd,
+        Expression)."""
+        chi = state_array(chi)
         x, v, a, j, s0, S, R, dW0 = self.jets(chi)
-        h1, h2, h3, be, mu = self._outputs_taylor(x, v, a, j, s0, 4)
-        f = [1.0, 1.0, 2.0, 6.0, 24.0]
+        h1, h2, h3, be, mu, g = self._outputs_taylor(x, v, a, j, s0, 4)
+        f = (1.0, 1.0, 2.0, 6.0, 24.0)
         ph, th = chi[6], chi[7]
         W = chi[9:12]
         cf, sf, ct, st = np.cos(ph), np.sin(ph), np.cos(th), np.sin(th)
@@ -275,17 +450,21 @@ class PathFollowingLaw:
         ddpsi0 = ((cf * W[1] - sf * W[2]) / ct * dPhi[0]
                   + (sf * W[1] + cf * W[2]) * st / ct ** 2 * dPhi[1]
                   + (sf * dW0[1] + cf * dW0[2]) / ct)
-        xi = np.array([h1.c[k] * f[k] for k in range(4)] + [h2.c[k] * f[k] for k in range(4)]
-                      + [h3.c[k] * f[k] for k in range(3)]
-                      + [chi[8] - be.c[0], dpsi - be.c[1]])
-        b = np.array([h1.c[4] * 24.0, h2.c[4] * 24.0, h3.c[3] * 6.0, ddpsi0 - 2.0 * be.c[2]])
-        gr = self._grad_float(x)
+        c1, c2, c3, cb = h1.c, h2.c, h3.c, be.c
+        xi = np.array([c1[0], c1[1], c1[2] * 2.0, c1[3] * 6.0,
+                       c2[0], c2[1], c2[2] * 2.0, c2[3] * 6.0,
+                       c3[0], c3[1], c3[2] * 2.0,
+                       chi[8] - cb[0], dpsi - cb[1]])
+        b = np.array([c1[4] * 24.0, c2[4] * 24.0, c3[3] * 6.0, ddpsi0 - 2.0 * cb[2]])
+        gr = np.array([[q.c[0] for q in g[0:3]], [q.c[0] for q in g[3:6]]])
         m0 = np.array([q.c[0] for q in mu])
-        D = np.zeros((4, 4))
-        D[0] = gr[0] @ S
-        D[1] = gr[1] @ S
+        D = np.empty((4, 4), dtype=chi.dtype)
+        D[0:2] = gr @ S
         D[2] = m0 @ S
-        D[3, 1:4] = np.array([0.0, sf / ct, cf / ct]) @ self.inertia_inv
+        D[3, 0] = 0.0
+        D[3, 1:4] = np.array([0.0 * sf, sf / ct, cf / ct]) @ self.inertia_inv
+        if xi.dtype != chi.dtype:        # e.g. a constant entry among AutoDiffXd ones
+            xi, b = xi.astype(chi.dtype), b.astype(chi.dtype)
         return xi, b, D
 
     def _grad_float(self, x):
@@ -293,17 +472,23 @@ class PathFollowingLaw:
 
     def outputs(self, chi):
         """(h1, h2, h3, h4) at chi: h3 = mu . v - alpha (speed error along C),
-        h4 = psi - beta (yaw error)."""
-        chi = np.asarray(chi, dtype=float)
-        p = self.path
-        e = p.evaluate(chi[0:3])
-        return np.array([e["h"][0], e["h"][1], e["mu"] @ chi[3:6] - e["alpha"],
-                         chi[8] - e["beta"]])
+        h4 = psi - beta (yaw error).  Any scalar type."""
+        chi = state_array(chi)
+        e = self.path.evaluate(chi[0:3])
+        out = np.array([e["h"][0], e["h"][1], e["mu"] @ chi[3:6] - e["alpha"],
+                        chi[8] - e["beta"]])
+        return out.astype(chi.dtype) if out.dtype != chi.dtype else out
 
     def check(self, chi, t=None):
-        """Raise SingularConfigurationError near zeta = 0, cos phi = 0, cos theta = 0."""
-        chi = np.asarray(chi, dtype=float)
-        where = f" at t = {t:.6g} s" if t is not None else ""
+        """Raise SingularConfigurationError near zeta = 0, cos phi = 0, cos theta = 0.
+
+        On the values of chi (floats or AutoDiffXd); a symbolic chi is not checked
+        (there are no values to compare; see :class:`PathFollowingController_`)."""
+        chi = state_array(chi)
+        if chi.dtype == object:
+            if scalar_kind(chi) == "symbolic":
+                return
+            chi = values(chi)
         conds = []
         if not np.all(np.isfinite(chi)):
             conds.append("the state is not finite")
@@ -315,20 +500,38 @@ class PathFollowingLaw:
             conds.append(f"cos(theta) = {np.cos(chi[7]):.3g} ~ 0 (Euler-angle singularity)")
         if conds:
             raise SingularConfigurationError(
-                f"PathFollowingController{where}: {conds[0]}; state (x, v, Phi, Omega, zeta, "
-                f"zeta_dot) = {describe_state(chi)}")
+                f"PathFollowingController{_where(t)}: {conds[0]}; state (x, v, Phi, Omega, "
+                f"zeta, zeta_dot) = {describe_state(chi)}")
 
     def control(self, chi, t=None):
-        """ubar = D^-1(-b - K xi) (floats), after the singularity checks."""
+        """ubar = D^-1(-b - K xi), after the singularity checks.
+
+        Floats: ``np.linalg.solve``.  AutoDiffXd: the same checks on the values
+        (including cond(D) of the values), then Gaussian elimination with partial
+        pivoting chosen on the values (:func:`solve_generic`): the derivatives are
+        exact.  Expression: no checks (no values), Cramer's rule (branch-free)."""
+        chi = state_array(chi)
         self.check(chi, t)
         xi, b, D = self.evaluate(chi)
-        c = np.linalg.cond(D)
+        rhs = -b - self.K @ xi
+        if D.dtype != object:
+            c = np.linalg.cond(D)
+            if not c < MAX_CONDITION:
+                self._raise_cond(c, chi, t)
+            return np.linalg.solve(D, rhs)
+        kind = scalar_kind(chi)
+        if kind == "symbolic":
+            return solve_cramer(D, rhs)
+        c = np.linalg.cond(values(D))
         if not c < MAX_CONDITION:
-            where = f" at t = {t:.6g} s" if t is not None else ""
-            raise SingularConfigurationError(
-                f"PathFollowingController{where}: decoupling matrix D near-singular "
-                f"(cond = {c:.3g}); state = {describe_state(chi)}")
-        return np.linalg.solve(D, -b - self.K @ xi)
+            self._raise_cond(c, values(chi), t)
+        return solve_generic(D, rhs)
+
+    @staticmethod
+    def _raise_cond(c, chi, t):
+        raise SingularConfigurationError(
+            f"PathFollowingController{_where(t)}: decoupling matrix D near-singular "
+            f"(cond = {c:.3g}); state = {describe_state(chi)}")
 
     # ----------------------------------------------------------------------
     def det_D_formula(self, chi):
@@ -407,6 +610,14 @@ def PathFollowingController_(T):
         Input ``plant_state`` (12): (x, v, Phi, Omega) of the Euler-angle VehiclePlant.
         Continuous state (2): (zeta, zeta_dot).  Outputs ``control`` (4) =
         (zeta, tau) for the plant and ``path_outputs`` (4) = (h1, h2, h3, h4).
+        ubar is computed once per context (a cache entry shared by the ``control``
+        output and the time derivatives).
+
+        Scalar types: float, AutoDiffXd (``ToAutoDiffXd()``; exact derivatives, so
+        ``Linearize`` works; the singularity checks run on the values and raise
+        SingularConfigurationError as for floats) and Expression (``ToSymbolic()``;
+        the law is straight-line arithmetic, D^-1 by Cramer's rule; there are no
+        values, so the singularity checks are skipped).
 
         .. pydrake_system::
 
@@ -424,27 +635,34 @@ def PathFollowingController_(T):
                 raise ValueError("PathFollowingController needs a PathFollowingLaw")
             self.law = law
             z0 = law.mass * law.gravity if zeta0 is None else float(zeta0)
+            self._zeta0 = z0
             self.DeclareContinuousState(BasicVector_[T](np.array([z0, 0.0])))
             self.state_port = self.DeclareVectorInputPort("plant_state", 12)
             deps = {self.all_input_ports_ticket(), self.xc_ticket()}
+            self._ubar_cache = self.DeclareCacheEntry(
+                "ubar", ValueProducer(allocate=lambda: AbstractValue.Make(object()),
+                                      calc=self._calc_ubar),
+                prerequisites_of_calc={self.input_port_ticket(self.state_port.get_index()),
+                                       self.xc_ticket()})
             self.DeclareVectorOutputPort("control", 4, self._calc_control,
                                          prerequisites_of_calc=deps)
             self.DeclareVectorOutputPort("path_outputs", 4, self._calc_outputs,
                                          prerequisites_of_calc={self.all_input_ports_ticket()})
-            if T != float:
-                raise NotImplementedError("PathFollowingController runs on floats only")
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.law, converter=converter)
+            Impl._construct(self, other.law, zeta0=other._zeta0, converter=converter)
 
         def _chi(self, context):
             s = self.state_port.Eval(context)
             z = context.get_continuous_state_vector().CopyToVector()
             return np.concatenate([s, z])
 
-        def _ubar(self, context):
+        def _calc_ubar(self, context, value):
             chi = self._chi(context)
-            return self.law.control(chi, context.get_time())
+            value.set_value(self.law.control(chi, context.get_time()))
+
+        def _ubar(self, context):
+            return self._ubar_cache.Eval(context)
 
         def set_extension(self, context, zeta, zeta_dot=0.0):
             context.SetContinuousState(np.array([zeta, zeta_dot], dtype=float))
@@ -457,7 +675,7 @@ def PathFollowingController_(T):
         def _calc_control(self, context, output):
             z = context.get_continuous_state_vector().CopyToVector()
             u = self._ubar(context)
-            output.SetFromVector(np.concatenate([[z[0]], u[1:4]]))
+            output.SetFromVector(np.array([z[0], u[1], u[2], u[3]]))
 
         def _calc_outputs(self, context, output):
             chi = self._chi(context)

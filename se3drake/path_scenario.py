@@ -11,6 +11,17 @@ tells it from a position-loop scenario)::
               angular_velocity: [0, 0, 0], zeta: 19.62, zeta_dot: 0}
     simulation: {duration: 60.0, integrator: runge_kutta3, accuracy: 1.0e-6, max_step: 0.1}
 
+Speed and yaw may also be profiles of the position, written as expressions
+(:func:`se3drake.paths.expression_profile`: numbers, ``x1 x2 x3``, ``pi``,
+``+ - * / **``, unary minus, ``sin cos tan exp sqrt atan2 tanh abs``; parsed with
+``ast``, never ``eval``-ed)::
+
+    path: !HorizontalCircle {radius: 10.0, height: 20.0,
+                             alpha_expr: "3 + 0.5*sin(atan2(x2, x1))", beta_expr: "0.1*x1"}
+
+``alpha_expr`` replaces ``speed`` and ``beta_expr`` replaces ``yaw`` (giving an
+expression together with a non-default number is an error).
+
 trajectory.csv columns: t, x1..x3, v1..v3, R11..R33, w1..w3, u1..u4 (u1 = zeta, the
 thrust), phi, theta, psi, zeta, zeta_dot, h1, h2 (path), h3 (speed error along C:
 mu . v - alpha), h4 (yaw error psi - beta).
@@ -18,6 +29,7 @@ mu . v - alpha), h4 (yaw error psi - beta).
 
 
 
+import dataclasses
 import json
 import sys
 import time
@@ -34,9 +46,29 @@ from ._system import SingularConfigurationError, describe_state
 from .geometry import euler_to_rotation
 from .path_following import (DEFAULT_POLES, PathFollowingLaw, build_path_following_loop,
                              set_loop_state)
-from .paths import acceleration_bound, ellipse, horizontal_circle, tilted_circle
+from .paths import (ProfileExpressionError, acceleration_bound, ellipse, expression_profile,
+                    horizontal_circle, tilted_circle)
 from .scenario import Simulation
 from .vehicle_plant import VehiclePlant
+
+
+def _profiles(spec):
+    """(alpha, beta) of a path block: the numbers ``speed``, ``yaw`` or the expression
+    profiles ``alpha_expr``, ``beta_expr``."""
+    tag = type(spec).__name__
+    defaults = {f.name: f.default for f in dataclasses.fields(spec)}
+    out = []
+    for num, ex in (("speed", "alpha_expr"), ("yaw", "beta_expr")):
+        text = getattr(spec, ex)
+        if text is None:
+            out.append(getattr(spec, num))
+            continue
+        if getattr(spec, num) != defaults[num]:
+            raise ProfileExpressionError(
+                f"path (!{tag}): give either {num} ({getattr(spec, num)!r}) or {ex} "
+                f"({text!r}), not both")
+        out.append(expression_profile(text, key=f"path (!{tag}).{ex}"))
+    return out
 
 
 @dataclass
@@ -46,9 +78,11 @@ class HorizontalCircle:
     center: List[float] = field(default_factory=lambda: [0.0, 0.0])
     speed: float = 3.0
     yaw: float = 0.0
+    alpha_expr: Optional[str] = None
+    beta_expr: Optional[str] = None
 
     def make(self):
-        return horizontal_circle(self.radius, self.height, self.center, self.speed, self.yaw)
+        return horizontal_circle(self.radius, self.height, self.center, *_profiles(self))
 
 
 @dataclass
@@ -58,9 +92,11 @@ class TiltedCircle:
     normal: List[float] = field(default_factory=lambda: [0.3, 0.0, 1.0])
     speed: float = 3.0
     yaw: float = 0.0
+    alpha_expr: Optional[str] = None
+    beta_expr: Optional[str] = None
 
     def make(self):
-        return tilted_circle(self.radius, self.center, self.normal, self.speed, self.yaw)
+        return tilted_circle(self.radius, self.center, self.normal, *_profiles(self))
 
 
 @dataclass
@@ -71,9 +107,11 @@ class Ellipse:
     center: List[float] = field(default_factory=lambda: [0.0, 0.0])
     speed: float = 3.0
     yaw: float = 0.0
+    alpha_expr: Optional[str] = None
+    beta_expr: Optional[str] = None
 
     def make(self):
-        return ellipse(self.a, self.b, self.height, self.center, self.speed, self.yaw)
+        return ellipse(self.a, self.b, self.height, self.center, *_profiles(self))
 
 
 @dataclass
@@ -119,11 +157,25 @@ def is_path_scenario_text(text: str) -> bool:
 
 
 def load_path_scenario(filename) -> PathScenario:
-    return yaml_load_typed(schema=PathScenario, data=Path(filename).read_text())
+    """Load (and check the profile expressions of) a path scenario file."""
+    sc = yaml_load_typed(schema=PathScenario, data=Path(filename).read_text())
+    try:
+        _profiles(sc.path)
+    except ProfileExpressionError as e:
+        raise ProfileExpressionError(f"{filename}: scenario {sc.name!r}: {e}") from None
+    return sc
+
+
+def make_path(sc: PathScenario):
+    """The PathSpec of a scenario (errors name the scenario)."""
+    try:
+        return sc.path.make()
+    except ProfileExpressionError as e:
+        raise ProfileExpressionError(f"scenario {sc.name!r}: {e}") from None
 
 
 def make_law(sc: PathScenario):
-    path = sc.path.make()
+    path = make_path(sc)
     v = sc.vehicle
     law = PathFollowingLaw(path, mass=v.mass, inertia=np.asarray(v.inertia), gravity=v.gravity,
                            poles=dict(path=sc.poles.path, speed=sc.poles.speed,
@@ -295,7 +347,7 @@ def plot_path_run(out_dir, res: PathRunResult):
 
 def bound_warning(sc: PathScenario):
     """Text of the Proposition 3.2.2 / Remark 3.2.1 warning, or None when it holds."""
-    b = acceleration_bound(sc.path.make(), sc.vehicle.gravity)
+    b = acceleration_bound(make_path(sc), sc.vehicle.gravity)
     if b["holds"]:
         return None
     return (f"warning: the sufficient condition of Proposition 3.2.2 / Remark 3.2.1 fails: "

@@ -19,6 +19,7 @@ by :func:`compile_expressions`.
 
 from __future__ import annotations
 
+import ast
 import math
 from typing import Callable, Sequence
 
@@ -28,7 +29,7 @@ from pydrake import symbolic as sym
 from .geometry import STANDARD_GRAVITY
 
 __all__ = ["PathSpec", "horizontal_circle", "tilted_circle", "ellipse", "compile_expressions",
-           "acceleration_bound", "constant"]
+           "acceleration_bound", "constant", "expression_profile", "ProfileExpressionError"]
 
 
 # --------------------------------------------------------------------------
@@ -136,6 +137,129 @@ def constant(value):
     return lambda x: value + 0.0 * x[0]
 
 
+# --------------------------------------------------------------------------
+# Profiles written as text (YAML): a restricted, safe evaluator
+# --------------------------------------------------------------------------
+class ProfileExpressionError(ValueError):
+    """A profile expression uses something outside the allowed grammar."""
+
+
+def _atan2(y, x):
+    # y + 0 x, x + 0 y give both arguments the richer type (Taylor, AutoDiffXd,
+    # Expression), since numpy calls y.arctan2(x) on object scalars.
+    return np.arctan2(y + 0.0 * x, x + 0.0 * y)
+
+
+def _abs(u):
+    # sqrt(u^2), not np.abs: pydrake.symbolic differentiates abs into an if-then-else,
+    # which the code generator does not compile; equal to |u| (smooth except at 0).
+    return np.sqrt(u * u)
+
+
+#: The functions a profile expression may call, and their number of arguments.
+PROFILE_FUNCTIONS = {"sin": (np.sin, 1), "cos": (np.cos, 1), "tan": (np.tan, 1),
+                     "exp": (np.exp, 1), "sqrt": (np.sqrt, 1), "tanh": (np.tanh, 1),
+                     "atan2": (_atan2, 2), "abs": (_abs, 1)}
+PROFILE_NAMES = {"x1": 0, "x2": 1, "x3": 2}
+_BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
+           ast.Mult: lambda a, b: a * b, ast.Div: lambda a, b: a / b,
+           ast.Pow: lambda a, b: a ** b}
+_OTHER_OPS = {"Mod": "%", "FloorDiv": "//", "MatMult": "@", "BitXor": "^ (use ** for powers)",
+              "BitAnd": "&", "BitOr": "|", "LShift": "<<", "RShift": ">>", "Not": "not",
+              "Invert": "~"}
+
+
+def expression_profile(text, key="expression"):
+    """A profile ``x -> value`` from text such as ``"3 + 0.5*sin(atan2(x2, x1))"``.
+
+    The grammar is checked on Python's ``ast`` and nothing is ``eval``-ed: numbers,
+    the names ``x1 x2 x3`` (the position) and ``pi``, binary ``+ - * / **``, unary
+    ``-`` (and ``+``), calls of ``sin cos tan exp sqrt atan2 tanh abs`` (numpy
+    functions, so the profile works on floats, AutoDiffXd, Expression and the
+    controller's Taylor series; ``abs(u)`` is evaluated as ``sqrt(u*u)`` so that
+    pydrake.symbolic can differentiate it).  Anything else raises
+    :class:`ProfileExpressionError` naming ``key`` and the offending token.
+    """
+    if not isinstance(text, str):
+        raise ProfileExpressionError(f"{key}: expected an expression string, got {text!r}")
+
+    def bad(what):
+        return ProfileExpressionError(
+            f"{key}: {what} is not allowed in the profile expression {text!r} (allowed: "
+            "numbers, x1 x2 x3, pi, + - * / **, unary -, and the functions "
+            f"{' '.join(PROFILE_FUNCTIONS)})")
+
+    if len(text) > 2000:
+        raise ProfileExpressionError(f"{key}: the profile expression is too long "
+                                     f"({len(text)} > 2000 characters)")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as e:
+        raise ProfileExpressionError(f"{key}: cannot parse the profile expression {text!r}: "
+                                     f"{e.msg}") from None
+    except (RecursionError, MemoryError, ValueError) as e:
+        raise ProfileExpressionError(f"{key}: cannot parse the profile expression: "
+                                     f"{type(e).__name__}") from None
+
+    def build(node):
+        if isinstance(node, ast.Constant):
+            v = node.value
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise bad(f"the constant {v!r}")
+            v = float(v)
+            return lambda x: v
+        if isinstance(node, ast.Name):
+            if node.id == "pi":
+                return lambda x: math.pi
+            if node.id in PROFILE_NAMES:
+                i = PROFILE_NAMES[node.id]
+                return lambda x: x[i]
+            raise bad(f"the name '{node.id}'")
+        if isinstance(node, ast.BinOp):
+            op = _BINOPS.get(type(node.op))
+            if op is None:
+                nm = type(node.op).__name__
+                raise bad(f"the operator '{_OTHER_OPS.get(nm, nm)}'")
+            fa, fb = build(node.left), build(node.right)
+            return lambda x: op(fa(x), fb(x))
+        if isinstance(node, ast.UnaryOp):
+            fa = build(node.operand)
+            if isinstance(node.op, ast.USub):
+                return lambda x: -fa(x)
+            if isinstance(node.op, ast.UAdd):
+                return fa
+            nm = type(node.op).__name__
+            raise bad(f"the unary operator '{_OTHER_OPS.get(nm, nm)}'")
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name):
+                raise bad(f"the call of '{ast.unparse(node.func)}'")
+            name = node.func.id
+            if name not in PROFILE_FUNCTIONS:
+                raise bad(f"the function '{name}'")
+            if node.keywords:
+                raise bad(f"the keyword argument '{node.keywords[0].arg}' of {name}")
+            fn, nargs = PROFILE_FUNCTIONS[name]
+            if len(node.args) != nargs:
+                raise ProfileExpressionError(
+                    f"{key}: {name} takes {nargs} argument(s), got {len(node.args)} in "
+                    f"{text!r}")
+            fs = [build(a) for a in node.args]
+            if nargs == 1:
+                f0 = fs[0]
+                return lambda x: fn(f0(x))
+            return lambda x: fn(*[f(x) for f in fs])
+        token = ast.get_source_segment(text.strip(), node) or type(node).__name__
+        raise bad(f"'{token}' ({type(node).__name__})")
+
+    body = build(tree.body)
+
+    def profile(x):
+        return body(x) + 0.0 * x[0]        # the scalar type of x even for a constant
+
+    profile.source = text
+    return profile
+
+
 def _as_expr(e):
     if isinstance(e, sym.Expression):
         return e
@@ -185,15 +309,24 @@ class PathSpec:
         acc = sym.Jacobian(w, xs) @ w                        # dv/dt = dw_x w on Gamma*
         dA = sym.Jacobian([A], xs)[0]
         self.expr = dict(H=H, dH=dH, mu=mu, alpha=A, beta=B, w=w, acc=acc, dalpha=dA)
-        self._f = compile_expressions(np.concatenate([H, dH.reshape(6), mu, [A, B], acc, dA]),
-                                      xs)
+        self._f_exprs = np.concatenate([H, dH.reshape(6), mu, [A, B], acc, dA])
+        self._f = compile_expressions(self._f_exprs, xs)
+        self._f_numpy = None
         self._fh = compile_expressions(np.concatenate([H, dH.reshape(6)]), xs)
         self.points = self._project_samples(n_samples, tol)
 
     # numeric helpers (floats) ---------------------------------------------
     def evaluate(self, x):
-        """dict of h (2), dh (2x3), mu (3), alpha, beta, acc (3), dalpha (3) at x (floats)."""
-        z = self._f(x)
+        """dict of h (2), dh (2x3), mu (3), alpha, beta, acc (3), dalpha (3) at x.
+
+        Floats use the :mod:`math` compilation; an object array (AutoDiffXd,
+        Expression) uses the numpy one (compiled on first use)."""
+        if isinstance(x, np.ndarray) and x.dtype == object:
+            if self._f_numpy is None:
+                self._f_numpy = compile_expressions(self._f_exprs, self.symbols, scalar="numpy")
+            z = self._f_numpy(x)
+        else:
+            z = self._f(x)
         return dict(h=z[0:2], dh=z[2:8].reshape(2, 3), mu=z[8:11], alpha=z[11], beta=z[12],
                     acc=z[13:16], dalpha=z[16:19])
 
@@ -261,6 +394,10 @@ def acceleration_bound(path: PathSpec, gravity: float = STANDARD_GRAVITY):
 # Shipped paths
 # --------------------------------------------------------------------------
 def _profile(p):
+    """A number (constant), a callable of x, or an expression string
+    (:func:`expression_profile`)."""
+    if isinstance(p, str):
+        return expression_profile(p)
     return p if callable(p) else constant(p)
 
 

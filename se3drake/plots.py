@@ -427,3 +427,94 @@ def plot_estimator(out_dir, t, R_hat, R, b_hat, bias=None, title=None, prefix=""
     fig.suptitle(sub("bias estimate b̂ (dashed: true bias)"))
     paths.append(_save(fig, out_dir, f"{prefix}bias_estimate.png"))
     return paths
+
+
+# --------------------------------------------------------------------------
+# actuators (Chapter 6, Figures 6.4-6.7)
+# --------------------------------------------------------------------------
+#: displayed in mm (the moving mass of Chapter 6).
+_MM_CHANNELS = ("rx", "ry")
+
+
+def _attitude_rates_figure(t, R, Omega, title):
+    from .euler_attitude import euler_from_rotation
+    Phi = np.array([euler_from_rotation(r) for r in R])
+    fig = _new_figure()
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    for k, name in enumerate(("φ (roll)", "θ (pitch)", "ψ (yaw)")):
+        ax1.plot(t, Phi[:, k], color=AXIS_COLORS[k], lw=1.3, label=name)
+        ax2.plot(t, Omega[:, k], color=AXIS_COLORS[k], lw=1.3, label=f"Ω{k + 1}")
+    _style(ax1, "", "angle (rad)", "Euler angles (ZYX)")
+    _style(ax2, "t (s)", "rate (rad/s)", "body angular velocity")
+    for ax in (ax1, ax2):
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.legend(loc="best", fontsize=8, ncol=3, framealpha=0.85)
+    ax2.set_xlim(t[0], t[-1])
+    fig.suptitle(title or "Attitude and angular velocity")
+    return fig
+
+
+def _commands_figure(t, names, applied, commanded, title):
+    n = len(names)
+    fig = _new_figure()
+    axes = np.atleast_1d(fig.subplots(n, 1, sharex=True))
+    for i, (ax, name) in enumerate(zip(axes, names)):
+        k = 1e3 if name in _MM_CHANNELS else 1.0
+        unit = "mm" if name in _MM_CHANNELS else ""
+        ax.plot(t, k * commanded[:, i], color="0.35", ls="--", lw=1.0, label="commanded")
+        ax.plot(t, k * applied[:, i], color=RUN_COLORS[i % len(RUN_COLORS)], lw=1.3,
+                label="applied")
+        _style(ax, "t (s)" if i == n - 1 else "", f"{name} {unit}".strip())
+        ax.legend(loc="best", fontsize=7, ncol=2, framealpha=0.85)
+    axes[-1].set_xlim(t[0], t[-1])
+    fig.suptitle(title or "Physical inputs")
+    return fig
+
+
+def _states_figure(t, names, S, title):
+    fig = _new_figure()
+    ax = fig.subplots(1, 1)
+    for i, name in enumerate(names):
+        ax.plot(t, S[:, i], color=RUN_COLORS[i % len(RUN_COLORS)], lw=1.3, label=name)
+    _style(ax, "t (s)", "state", "actuator states")
+    ax.legend(loc="best", fontsize=8, ncol=2, framealpha=0.85)
+    ax.set_xlim(t[0], t[-1])
+    fig.suptitle(title or "Actuator states")
+    return fig
+
+
+def plot_actuators(out_dir, t, actuator, extra, R, Omega, title=None, prefix=""):
+    """Figures of an actuated run; return their paths.
+
+    ``attitude_rates.png`` (Figures 6.4-6.5: Euler angles, body rates),
+    ``actuator_commands.png`` (Figure 6.6: each physical input applied and commanded;
+    moving-mass displacements in mm), ``actuator_states.png`` (rotor speeds, ...) and,
+    for a vehicle with a moving mass, ``moving_mass.png`` (Figure 6.7: actual versus
+    commanded displacement).
+    """
+    t = np.asarray(t, dtype=float)
+    R = _as_rotations(R, t.size)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    names = list(actuator.command_names)
+
+    def sub(s):
+        return f"{title} — {s}" if title else None
+
+    paths = [_save(_attitude_rates_figure(t, R, np.asarray(Omega), sub("attitude")),
+                   out_dir, f"{prefix}attitude_rates.png"),
+             _save(_commands_figure(t, names, extra["applied_command"], extra["command"],
+                                    sub("physical inputs")),
+                   out_dir, f"{prefix}actuator_commands.png")]
+    if len(actuator.state_names):
+        paths.append(_save(_states_figure(t, list(actuator.state_names),
+                                          extra["actuator_state"], sub("actuator states")),
+                           out_dir, f"{prefix}actuator_states.png"))
+    mm = [i for i, n in enumerate(names) if n in _MM_CHANNELS]
+    if mm:
+        paths.append(_save(_commands_figure(t, [names[i] for i in mm],
+                                            extra["applied_command"][:, mm],
+                                            extra["command"][:, mm],
+                                            sub("moving mass: actual vs commanded")),
+                           out_dir, f"{prefix}moving_mass.png"))
+    return paths

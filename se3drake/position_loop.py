@@ -208,9 +208,9 @@ def build_position_loop(plant, translational, extraction, tracker, *,
     sources = []
     est = None
     if estimator is not None:
-        if tk.representation != "rotation_matrix":
+        if tk.representation == "quaternion":
             raise ValueError("build_position_loop: an estimator gives (R_hat, Omega_hat); "
-                             "use a rotation-matrix tracker with it")
+                             "use a rotation-matrix or Euler-angle tracker with it")
         est, est_sources = _estimator_signals(estimator, sensors, plant, b)
         sources += est_sources
         signals["rotational_state"] = est.GetOutputPort("attitude_estimate")

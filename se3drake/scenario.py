@@ -27,7 +27,9 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from .attitude_extraction import QuaternionExtraction, RotationExtraction
 from .attitude_stabilizer import ModifiedTrace, QuaternionPD
+from .coaxial_helicopter import CoaxialHelicopter
 from .complementary_filter import ComplementaryFilter, MeasuredState
+from .euler_attitude import EulerExtraction, EulerTracker
 from .disturbances import RandomWrench
 from .sample_and_hold import SampleAndHold
 from .sensors import SensorSuite
@@ -60,6 +62,9 @@ class InitialCondition:
         default_factory=lambda: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
     quaternion: Optional[list[float]] = None
     angular_velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: actuator states (rotor speeds, ...) in the order of the actuator's
+    #: ``state_names``; None: the actuator's equilibrium at hover.
+    actuator_state: Optional[list[float]] = None
 
 
 @dataclass
@@ -90,9 +95,10 @@ class Scenario:
     initial: InitialCondition = field(default_factory=InitialCondition)
     target_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     translational: Union[NestedSaturation, SaturatedPD] = field(default_factory=NestedSaturation)
-    extraction: Union[RotationExtraction, QuaternionExtraction] = field(
+    extraction: Union[RotationExtraction, QuaternionExtraction, EulerExtraction] = field(
         default_factory=lambda: RotationExtraction(ConstantHeading([1.0, 0.0, 0.0])))
-    tracker: Union[ModifiedTrace, QuaternionPD, LeeGeometric] = field(default_factory=ModifiedTrace)
+    tracker: Union[ModifiedTrace, QuaternionPD, LeeGeometric, EulerTracker] = field(
+        default_factory=ModifiedTrace)
     simulation: Simulation = field(default_factory=Simulation)
     #: Section 5.4: bounded random force/torque into the plant (None: no disturbance).
     disturbance: Optional[RandomWrench] = None
@@ -101,6 +107,9 @@ class Scenario:
     #: None: the stages read the true state; !MeasuredState: the raw measurements;
     #: !ComplementaryFilter: the filter (4.9), the loop of Theorem 4.4.1.
     estimator: Optional[Union[ComplementaryFilter, MeasuredState]] = None
+    #: None: the tracker's u drives the plant; otherwise the physical actuators
+    #: (rotors, wheels, fins, moving mass) with their allocation (se3drake.actuator).
+    actuator: Optional[Union[CoaxialHelicopter]] = None
     #: a sample-and-hold delay on named command channels (Section 6.3's moving mass).
     sample_and_hold: Optional[SampleAndHold] = None
 
@@ -260,8 +269,16 @@ def validate(sc: Scenario):
         sc.disturbance.check()
     if sc.sensors is not None:
         sc.sensors.check()
+    if sc.actuator is not None:
+        sc.actuator.check()
+        a0 = sc.initial.actuator_state
+        if a0 is not None and len(a0) != len(sc.actuator.state_names):
+            raise ValueError(f"initial.actuator_state must have {len(sc.actuator.state_names)} "
+                             f"entries ({', '.join(sc.actuator.state_names)}), got {len(a0)}")
+    elif sc.initial.actuator_state is not None:
+        raise ValueError("initial.actuator_state is given but the scenario has no actuator")
     if sc.estimator is not None:
-        if sc.tracker.representation != "rotation_matrix":
+        if sc.tracker.representation == "quaternion":
             raise ValueError("estimator: (R_hat, Omega_hat) feed a rotation-matrix tracker; "
                              f"{type(sc.tracker).__name__} works on quaternions")
         if isinstance(sc.estimator, ComplementaryFilter):

@@ -58,6 +58,9 @@ def initialize_context(scenario: Scenario, loop, root_context):
     loop.seed_random_sources(root_context)
     pctx = loop.plant.GetMyContextFromRoot(root_context)
     pctx.SetContinuousState(initial_state(scenario, loop.plant))
+    if loop.actuator is not None and loop.actuator.n_state:
+        loop.actuator.set_actuator_state(loop.actuator.GetMyContextFromRoot(root_context),
+                                         initial_actuator_state(scenario))
     if isinstance(scenario.estimator, ComplementaryFilter):
         R_hat, b_hat = scenario.estimator.initial_estimate(
             np.asarray(scenario.initial.attitude, dtype=float))
@@ -72,6 +75,17 @@ def initial_state(scenario: Scenario, plant):
     att = ic.quaternion if (ic.quaternion is not None
                             and plant.representation == "quaternion") else ic.attitude
     return plant.make_state(ic.position, ic.velocity, att, ic.angular_velocity)
+
+
+def initial_actuator_state(scenario: Scenario):
+    """The actuator's initial state: ``initial.actuator_state`` or its hover equilibrium."""
+    a0 = scenario.initial.actuator_state
+    if a0 is not None:
+        return np.asarray(a0, dtype=float)
+    from .actuator import hover_control
+    v = scenario.vehicle
+    return np.asarray(scenario.actuator.equilibrium_state(hover_control(v.mass, v.gravity)),
+                      dtype=float)
 
 
 def configure_simulator(simulator, sim_settings):
@@ -186,8 +200,22 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
         t, S, U, R, E = t[:m], S[:m], U[:m], R[:m], E[:m]
         extra["R_hat"] = E[:, 0:9].reshape(-1, 3, 3)
         extra["b_hat"] = E[:, 9:12]
+    for key in ("command", "applied_command", "clipped", "actuator_state", "applied_control"):
+        if key in loop.loggers:
+            D = loop.loggers[key].FindLog(ctx)
+            extra[key] = _resample(D.sample_times(), D.data().T, t)
     return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U, wall,
                      simulator.get_integrator().get_num_steps_taken(), loop, extra)
+
+
+def _resample(ts, data, t):
+    """A log on the state log's sample times (the loggers sample every step, so the
+    times agree; a zero-size signal gives an empty (N, 0) array)."""
+    if data.shape[1] == 0:
+        return np.zeros((len(t), 0))
+    if len(ts) == len(t) and np.allclose(ts, t):
+        return data
+    return np.column_stack([np.interp(t, ts, data[:, j]) for j in range(data.shape[1])])
 
 
 def hover_attitude(scenario: Scenario):
@@ -223,7 +251,24 @@ def summarize(res: RunResult) -> Dict[str, Any]:
         "steps": int(res.steps),
         "wall_time_s": float(res.wall_time_s),
         "realtime_factor": float(duration / res.wall_time_s) if res.wall_time_s > 0 else None,
-    } | _estimator_summary(res)
+    } | _estimator_summary(res) | _actuator_summary(res)
+
+
+def _actuator_summary(res: RunResult) -> Dict[str, Any]:
+    """Per command: largest |applied| value and the fraction of samples clipped;
+    per actuator state: final value (only with an actuator)."""
+    if "applied_command" not in res.extra:
+        return {}
+    act = res.scenario.actuator
+    out = {"actuator": type(act).__name__}
+    A, C = res.extra["applied_command"], res.extra["clipped"]
+    out["max_abs_command"] = {n: float(np.abs(A[:, i]).max())
+                              for i, n in enumerate(act.command_names)}
+    out["clipped_fraction"] = {n: float((C[:, i] > 0.5).mean())
+                               for i, n in enumerate(act.command_names)}
+    S = res.extra["actuator_state"]
+    out["final_actuator_state"] = {n: float(S[-1, i]) for i, n in enumerate(act.state_names)}
+    return out
 
 
 def _gyro_bias(scenario):
@@ -268,7 +313,31 @@ def trajectory_table(res: RunResult):
     if "b_hat" in res.extra:
         cols += ESTIMATOR_COLUMNS
         data = np.column_stack([data, res.extra["R_hat"].reshape(-1, 9), res.extra["b_hat"]])
+    if "applied_command" in res.extra:
+        c, d = actuator_table(res)
+        cols += c
+        data = np.column_stack([data, d])
     return cols, data
+
+
+def actuator_columns(actuator):
+    """Columns appended with an actuator: for each command ``NAME`` the applied value
+    (``NAME``, after any sample-and-hold delay: what the mechanism does) and the
+    commanded one (``NAME_cmd``, the allocation's output), the actuator states, the
+    u the actuator applies (``u1_applied..u4_applied``) and the clip flags.  For the
+    coaxial helicopter: ``rx, ry, tau_t, tau_b, rx_cmd, ry_cmd, tau_t_cmd, tau_b_cmd,
+    Omega_t, Omega_b, ...`` (issue 4's columns)."""
+    names = list(actuator.command_names)
+    return (names + [f"{n}_cmd" for n in names] + list(actuator.state_names)
+            + [f"u{i}_applied" for i in range(1, 5)] + [f"{n}_clipped" for n in names])
+
+
+def actuator_table(res: RunResult):
+    act = res.scenario.actuator
+    e = res.extra
+    return actuator_columns(act), np.column_stack([
+        e["applied_command"], e["command"], e["actuator_state"], e["applied_control"],
+        e["clipped"]])
 
 
 def write_csv(path, cols, data):
@@ -298,6 +367,12 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False) -> Dict[st
             paths = plot_estimator(out, res.t, res.extra["R_hat"], res.R, res.extra["b_hat"],
                                    _gyro_bias(sc), title=sc.name)
             files += [Path(p).name for p in paths]
+    if plots and "applied_command" in res.extra:
+        from .plots import plot_actuators
+        sc = res.scenario
+        paths = plot_actuators(out, res.t, sc.actuator, res.extra, res.R, res.Omega,
+                               title=sc.name)
+        files += [Path(p).name for p in paths]
     if meshcat:
         from .animation import write_animation
         sc = res.scenario

@@ -27,6 +27,7 @@
    ``K = k_R I`` for Lee et al.'s tracker).
 """
 
+import copy
 import json
 from pathlib import Path
 
@@ -50,21 +51,27 @@ def equilibrium_state(scenario: Scenario, plant, extraction_law):
     return plant.make_state(xbar, np.zeros(3), att, np.zeros(3)), att
 
 
+def so3_bases(R):
+    """(T, N) at ``R`` in SO(3) (9 numbers, row-major): ``T = [R S(e_i)]`` (3 tangent
+    directions), ``N = [R S_ij]`` with the 6 symmetric ``S_ij`` (normal directions)."""
+    R = np.asarray(R, dtype=float).reshape(3, 3)
+    Ea = np.column_stack([(R @ hat(e)).reshape(9) for e in np.eye(3)])
+    sym = []
+    for i in range(3):
+        for j in range(i, 3):
+            S = np.zeros((3, 3))
+            S[i, j] = S[j, i] = 1.0
+            sym.append((R @ S).reshape(9))
+    return Ea, np.column_stack(sym)
+
+
 def tangent_bases(plant, attitude):
     """(T, N): bases of the tangent space and its normal complement at the equilibrium."""
     n = plant.num_states
     na = n - 9
     rep = plant.representation
     if rep == "rotation_matrix":
-        R = np.asarray(attitude, dtype=float).reshape(3, 3)
-        Ea = np.column_stack([(R @ hat(e)).reshape(9) for e in np.eye(3)])
-        sym = []
-        for i in range(3):
-            for j in range(i, 3):
-                S = np.zeros((3, 3))
-                S[i, j] = S[j, i] = 1.0
-                sym.append((R @ S).reshape(9))
-        Na = np.column_stack(sym)
+        Ea, Na = so3_bases(attitude)
     elif rep == "quaternion":
         Q = np.asarray(attitude, dtype=float)
         Ea = np.column_stack([0.5 * quat_multiply(Q, np.concatenate(([0.0], e)))
@@ -82,6 +89,70 @@ def tangent_bases(plant, attitude):
     return T, N
 
 
+def state_layout(diagram, context):
+    """{subsystem: slice of the diagram's continuous state} for every subsystem with
+    continuous states (found by writing markers into each subsystem's context)."""
+    n = context.num_continuous_states()
+    saved = context.get_continuous_state_vector().CopyToVector()
+    out = {}
+    for sys in diagram.GetSystems():
+        sub = sys.GetMyMutableContextFromRoot(context)
+        k = sub.num_continuous_states()
+        if k == 0:
+            continue
+        context.SetContinuousState(np.zeros(n))
+        sub.SetContinuousState(np.arange(1.0, k + 1.0))
+        x = context.get_continuous_state_vector().CopyToVector()
+        idx = [int(np.flatnonzero(x == j + 1.0)[0]) for j in range(k)]
+        if idx != list(range(idx[0], idx[0] + k)):
+            raise RuntimeError(f"state_layout: {sys.get_name()}'s states are not contiguous")
+        out[sys] = slice(idx[0], idx[0] + k)
+    context.SetContinuousState(saved)
+    return out
+
+
+def loop_bases(loop, context, attitude, estimate=None):
+    """(T, N, groups) for a whole loop's continuous state at the equilibrium.
+
+    The plant's block is :func:`tangent_bases`; the complementary filter's ``R_hat``
+    (first 9 of its 12 states) gets :func:`so3_bases` at ``estimate`` and its
+    ``b_hat`` the identity; every other state (actuator: rotor speeds, ...) is
+    Euclidean.  ``groups`` lists (name, tangent indices) for :func:`modes`.
+    """
+    layout = state_layout(loop.diagram, context)
+    n = context.num_continuous_states()
+    Ts, Ns, groups = [], [], []
+    k = 0
+    for sys, sl in sorted(layout.items(), key=lambda kv: kv[1].start):
+        m = sl.stop - sl.start
+        if sys is loop.plant:
+            Tp, Np = tangent_bases(loop.plant, attitude)
+            names = [(nm, range(k + a, k + b)) for nm, (a, b) in
+                     (("position", (0, 3)), ("velocity", (3, 6)), ("attitude", (6, 9)),
+                      ("angular_velocity", (9, 12)))]
+        elif estimate is not None and sys is loop.estimator and m == 12:
+            Ea, Na = so3_bases(estimate)
+            Tp = np.zeros((12, 6))
+            Tp[0:9, 0:3] = Ea
+            Tp[9:12, 3:6] = np.eye(3)
+            Np = np.zeros((12, 6))
+            Np[0:9, :] = Na
+            names = [("attitude_estimate", range(k, k + 3)),
+                     ("bias_estimate", range(k + 3, k + 6))]
+        else:
+            Tp, Np = np.eye(m), np.zeros((m, 0))
+            names = [(sys.get_name(), range(k, k + m))]
+        Tf = np.zeros((n, Tp.shape[1]))
+        Tf[sl, :] = Tp
+        Nf = np.zeros((n, Np.shape[1]))
+        Nf[sl, :] = Np
+        Ts.append(Tf)
+        Ns.append(Nf)
+        groups += [(nm, list(r)) for nm, r in names]
+        k += Tp.shape[1]
+    return np.hstack(Ts), np.hstack(Ns), groups
+
+
 def reduce_to_tangent(A, T, N):
     """(A_t, A_n, invariance residual) from ``B^-1 A B`` with ``B = [T N]``."""
     B = np.hstack([T, N])
@@ -94,14 +165,15 @@ GROUPS = (("position", slice(0, 3)), ("velocity", slice(3, 6)),
           ("attitude", slice(6, 9)), ("angular_velocity", slice(9, 12)))
 
 
-def modes(A_t):
-    """List of dicts, one per eigenvalue of A_t, slowest first."""
+def modes(A_t, groups=GROUPS):
+    """List of dicts, one per eigenvalue of A_t, slowest first.  ``groups``: (name,
+    indices or slice) of the tangent coordinates (default: the plant's 12)."""
     lam, V = np.linalg.eig(A_t)
     out = []
     for i in np.argsort(-lam.real):
         z = lam[i]
         w = np.abs(V[:, i]) ** 2
-        share = {name: float(np.sum(w[sl]) / np.sum(w)) for name, sl in GROUPS}
+        share = {name: float(np.sum(w[sl]) / np.sum(w)) for name, sl in groups}
         wn = float(abs(z))
         out.append({
             "eigenvalue": [float(z.real), float(z.imag)],
@@ -116,7 +188,12 @@ def modes(A_t):
 
 
 def predicted_poles(scenario: Scenario, J):
-    """The block-by-block prediction of module doc point 5 (complex array)."""
+    """The block-by-block prediction of module doc point 5 (complex array), with the
+    complementary filter's error poles when the scenario has one; None for a loop
+    without a prediction (an actuator with its own dynamics, an unknown tracker)."""
+    from .complementary_filter import ComplementaryFilter
+    if getattr(scenario, "actuator", None) is not None:
+        return None
     law = scenario.translational
     kp, kd = law.linear_gains()
     poles = []
@@ -130,14 +207,21 @@ def predicted_poles(scenario: Scenario, J):
     elif type(st).__name__ == "LeeGeometric":     # e_R = theta + O(theta^2)
         K = st.kR * np.eye(3)
         D = st.kOmega * np.eye(3)
-    else:
+    elif hasattr(st, "KR") and hasattr(st, "a"):
         a = np.asarray(st.a, dtype=float)
         K = st.KR * np.diag(a.sum() - a)
         D = st.KOmega * np.eye(3)
+    elif hasattr(st, "linear_gains"):              # J s^2 + K_Omega s + K (Euler tracker)
+        K, kO = st.linear_gains()
+        D = np.asarray(kO, dtype=float) * np.eye(3)
+    else:
+        return None
     Jinv = np.linalg.inv(J)
     Aatt = np.block([[np.zeros((3, 3)), np.eye(3)], [-Jinv @ K, -Jinv @ D]])
     poles += list(np.linalg.eigvals(Aatt))
-    return np.array(poles)
+    if isinstance(scenario.estimator, ComplementaryFilter):
+        poles += 3 * list(scenario.estimator.error_poles())
+    return np.array(poles, dtype=complex)
 
 
 def _match(a, b):
@@ -151,12 +235,78 @@ def _match(a, b):
     return worst
 
 
+def _gyro_bias(scenario):
+    s = scenario.sensors
+    return np.zeros(3) if s is None else np.asarray(s.gyro_bias, dtype=float)
+
+
 def linearizable(scenario):
     """None if :func:`linearize_scenario` analyses this loop, else why not."""
-    for key in ("estimator", "sensors", "disturbance"):
-        if getattr(scenario, key, None) is not None:
-            return f"has {key}: noise sources and filters are not analysed yet"
+    from .complementary_filter import ComplementaryFilter, MeasuredState
+    if getattr(scenario, "sample_and_hold", None) is not None:
+        return ("has sample_and_hold: a sampled-data loop, analysed by `se3drake "
+                "delay-margin` (se3drake.delay_margin)")
+    est = getattr(scenario, "estimator", None)
+    if est is not None and not isinstance(est, (ComplementaryFilter, MeasuredState)):
+        return f"has an estimator of unknown kind {type(est).__name__}"
+    if isinstance(est, MeasuredState) and np.any(_gyro_bias(scenario) != 0):
+        return ("reads the raw biased gyro (MeasuredState, gyro_bias "
+                f"{_gyro_bias(scenario).tolist()}): Omega_y = b != 0 at rest enters the "
+                "torque, so hover is not an equilibrium")
     return None
+
+
+def analysis_scenario(scenario: Scenario):
+    """(copy of the scenario without noise sources, list of what was removed).
+
+    Noise is not part of the equilibrium: the sensors become exact (noise bounds 0,
+    the constant gyro bias kept) and the random wrench is dropped.
+    """
+    sc = copy.deepcopy(scenario)
+    removed = []
+    if getattr(sc, "disturbance", None) is not None:
+        sc.disturbance = None
+        removed.append("disturbance (random wrench)")
+    s = getattr(sc, "sensors", None)
+    if s is not None and sc.estimator is not None and (s.attitude_noise > 0 or s.gyro_noise > 0):
+        removed.append(f"sensor noise (attitude_noise {s.attitude_noise}, gyro_noise "
+                       f"{s.gyro_noise})")
+        s.attitude_noise = 0.0
+        s.gyro_noise = 0.0
+    return sc, removed
+
+
+def hover_control_of(plant):
+    from .actuator import hover_control
+    return hover_control(plant.mass, plant.gravity)
+
+
+def set_equilibrium(scenario: Scenario, loop, context):
+    """Write the hover equilibrium into a root context of ``loop.diagram``.
+
+    The plant: :func:`equilibrium_state`; an actuator's states:
+    ``model.equilibrium_state(m g, 0, 0, 0)``; a complementary filter:
+    ``R_hat = Rbar``, ``b_hat = b`` (the scenario's gyro bias).  Returns a dict with
+    ``plant_state``, ``attitude`` (native), ``rotation`` (Rbar), ``actuator_state``
+    and ``estimate`` (R_hat or None).
+    """
+    plant = loop.plant
+    x0, att = equilibrium_state(scenario, plant, loop.extraction.law)
+    plant.GetMyContextFromRoot(context).SetContinuousState(x0)
+    Rbar = plant.rotation_from_state(x0)
+    info = {"plant_state": x0, "attitude": att, "rotation": Rbar,
+            "actuator_state": None, "estimate": None, "bias_estimate": None}
+    act = getattr(loop, "actuator", None)
+    if act is not None and act.n_state:
+        s0 = np.asarray(act.model.equilibrium_state(hover_control_of(plant)), dtype=float)
+        act.GetMyContextFromRoot(context).SetContinuousState(s0)
+        info["actuator_state"] = s0
+    est = loop.estimator
+    if est is not None and hasattr(est, "set_estimate"):
+        b = _gyro_bias(scenario)
+        est.set_estimate(est.GetMyContextFromRoot(context), Rbar, b)
+        info["estimate"], info["bias_estimate"] = Rbar, b
+    return info
 
 
 def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
@@ -166,11 +316,12 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
     why = linearizable(scenario)
     if why is not None:
         raise ValueError(f"{scenario.name}: not analysed: {why}")
-    loop = build(scenario, log=False)
+    sc, removed = analysis_scenario(scenario)
+    loop = build(sc, log=False)
     diagram, plant = loop.diagram, loop.plant
-    x0, att = equilibrium_state(scenario, plant, loop.extraction.law)
     ctx = diagram.CreateDefaultContext()
-    plant.GetMyContextFromRoot(ctx).SetContinuousState(x0)
+    eq = set_equilibrium(sc, loop, ctx)
+    x0, att = eq["plant_state"], eq["attitude"]
     f = diagram.EvalTimeDerivatives(ctx).CopyToVector()
     if np.max(np.abs(f)) > equilibrium_tol:
         raise ValueError(
@@ -178,7 +329,7 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
             f"(max |dx/dt| = {np.max(np.abs(f)):.3g}); state {x0.tolist()}")
     lin = Linearize(diagram, ctx, equilibrium_check_tolerance=equilibrium_tol)
     A = lin.A()
-    T, N = tangent_bases(plant, att)
+    T, N, groups = loop_bases(loop, ctx, att, eq["estimate"])
     A_t, A_n, resid = reduce_to_tangent(A, T, N)
     lam = np.linalg.eigvals(A_t)
     spur = np.linalg.eigvals(A_n) if A_n.size else np.array([])
@@ -189,29 +340,39 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
         verdict = "marginal"
     else:
         verdict = "unstable"
-    pred = predicted_poles(scenario, plant.inertia)
-    md = modes(A_t)
+    pred = predicted_poles(sc, plant.inertia)
+    md = modes(A_t, groups)
     slow = md[0]
-    return {
+    has_filter = eq["estimate"] is not None
+    equilibrium = {
+        "position": x0[0:3].tolist(), "velocity": [0.0, 0.0, 0.0],
+        "attitude_native": np.asarray(att).reshape(-1).tolist(),
+        "rotation_matrix": plant.rotation_from_state(x0).tolist(),
+        "angular_velocity": [0.0, 0.0, 0.0],
+        "max_abs_state_derivative": float(np.max(np.abs(f))),
+    }
+    if has_filter:
+        equilibrium["attitude_estimate"] = eq["estimate"].tolist()
+        equilibrium["bias_estimate"] = eq["bias_estimate"].tolist()
+    if eq["actuator_state"] is not None:
+        equilibrium["actuator_state"] = eq["actuator_state"].tolist()
+    out = {
         "scenario": scenario.name,
         "representation": plant.representation,
-        "equilibrium": {
-            "position": x0[0:3].tolist(), "velocity": [0.0, 0.0, 0.0],
-            "attitude_native": np.asarray(att).reshape(-1).tolist(),
-            "rotation_matrix": plant.rotation_from_state(x0).tolist(),
-            "angular_velocity": [0.0, 0.0, 0.0],
-            "max_abs_state_derivative": float(np.max(np.abs(f))),
-        },
+        "equilibrium": equilibrium,
         "tangent_dimension": int(T.shape[1]),
-        "embedding_dimension": int(plant.num_states),
+        "embedding_dimension": int(A.shape[0]),
         "eigenvalues": [[float(z.real), float(z.imag)] for z in
                         sorted(lam, key=lambda z: (-z.real, z.imag))],
         "spurious_eigenvalues": [[float(z.real), float(z.imag)] for z in
                                  sorted(spur, key=lambda z: (-z.real, z.imag))],
         "spurious_reason": (
             "eigenvalues of the embedding's directions normal to the manifold "
-            "(R^T R - I or |Q|^2 - 1), which solutions of the vehicle never leave; they "
-            "come from the plant's manifold stabilisation (-k_manifold) and say nothing "
+            "(R^T R - I or |Q|^2 - 1" + (", and R_hat^T R_hat - I of the filter"
+                                         if has_filter else "")
+            + "), which solutions of the vehicle never leave; they "
+            "come from the " + ("plant's and the filter's" if has_filter else "plant's")
+            + " manifold stabilisation (-k_manifold) and say nothing "
             "about the stability of the closed loop" if spur.size else
             "none: Euler angles are a chart, the state has no normal directions"),
         "tangent_invariance_residual": resid,
@@ -220,13 +381,24 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
         "spectral_abscissa": alpha,
         "slowest_time_constant_s": slow["time_constant_s"],
         "modes": md,
-        "predicted_eigenvalues": [[float(z.real), float(z.imag)] for z in
-                                  sorted(pred, key=lambda z: (-z.real, z.imag))],
-        "prediction_max_deviation": float(_match(lam, pred)),
-        "prediction": ("union of the translational law's linearised poles per axis "
+        "predicted_eigenvalues": (None if pred is None else
+                                  [[float(z.real), float(z.imag)] for z in
+                                   sorted(pred, key=lambda z: (-z.real, z.imag))]),
+        "prediction_max_deviation": None if pred is None else float(_match(lam, pred)),
+        "prediction": ("none for this loop (an actuator with its own dynamics or a tracker "
+                       "without a linear design)" if pred is None else
+                       "union of the translational law's linearised poles per axis "
                        "(s^2 + k_d s + k_p) and the linearised attitude error dynamics "
-                       "(4.7), J s^2 + K_Omega s + K"),
+                       "(4.7), J s^2 + K_Omega s + K"
+                       + (", and the complementary filter's error poles per axis "
+                          "(s^2 + k_P s + k_I)" if has_filter else "")),
     }
+    if removed:
+        out["removed_for_analysis"] = removed
+    if has_filter:
+        out["filter_error_poles"] = [[float(z.real), float(z.imag)]
+                                     for z in sc.estimator.error_poles()]
+    return out
 
 
 def write_report(report, out_dir):
@@ -256,8 +428,13 @@ def write_report(report, out_dir):
     sp = ", ".join(f"{a:.4g}{b:+.4g}j" for a, b in report["spurious_eigenvalues"]) or "none"
     lines += ["", f"Spurious (normal to the manifold, not stability information): {sp}. "
               f"Why: {report['spurious_reason']}.", "",
-              f"Design check: the {report['prediction']} predict the spectrum to within "
-              f"{report['prediction_max_deviation']:.2e}.", ""]
+              (f"Design check: the {report['prediction']} predict the spectrum to within "
+               f"{report['prediction_max_deviation']:.2e}." if report.get(
+                   "prediction_max_deviation") is not None
+               else f"Design check: {report['prediction']}."), ""]
+    if report.get("removed_for_analysis"):
+        lines += [f"Removed for the analysis (noise is not part of the equilibrium): "
+                  f"{'; '.join(report['removed_for_analysis'])}.", ""]
     (out / "stability.md").write_text("\n".join(lines))
     _pole_map(report, out / "pole_map.png")
     return out
@@ -271,11 +448,12 @@ def _pole_map(report, path):
     ax = fig.add_subplot(1, 1, 1)
     lam = np.array(report["eigenvalues"])
     spur = np.array(report["spurious_eigenvalues"]).reshape(-1, 2)
-    pred = np.array(report["predicted_eigenvalues"])
+    pred = np.array(report["predicted_eigenvalues"] or []).reshape(-1, 2)
     ax.axvline(0.0, color="0.3", lw=1)
     ax.axhline(0.0, color="0.7", lw=0.8)
-    ax.scatter(pred[:, 0], pred[:, 1], s=120, facecolors="none", edgecolors="tab:green",
-               label="design prediction", zorder=2)
+    if len(pred):
+        ax.scatter(pred[:, 0], pred[:, 1], s=120, facecolors="none", edgecolors="tab:green",
+                   label="design prediction", zorder=2)
     ax.scatter(lam[:, 0], lam[:, 1], marker="x", s=60, color="tab:blue",
                label="closed loop (tangent space)", zorder=3)
     if len(spur):

@@ -13,7 +13,8 @@ Signals (all vectors):
 ``rotational_state``          12  (R row-major, Omega)
 ``quaternion_state``           7  (Q scalar first, Omega)
 ``tx_jet``                    18  (T_d, dT_d/dt, d2T_d/dt2, x, dx/dt, d2x/dt2)
-``attitude_reference``     16/11  (u1, R_d row-major | Q_d, Omega_d, dOmega_d/dt)
+``attitude_reference``  16/11/10  (u1, R_d row-major | Q_d, Omega_d, dOmega_d/dt) or
+                                   (u1, Phibar, dPhibar/dt, d2Phibar/dt2) (Chapter 6)
 ``control``                    4  u = (u1, tau1, tau2, tau3)
 ==========================  ====  ==================================================
 
@@ -33,8 +34,15 @@ from ._system import SingularConfigurationError, describe_state, scalar_value, v
 from .attitude_extraction import QuaternionExtraction, RotationExtraction
 from .attitude_stabilizer import ModifiedTrace, QuaternionPD
 from .attitude_tracker import control as tracker_control
+from .euler_attitude import EulerExtraction
 from .geometry import E3, STANDARD_GRAVITY
 from .nested_saturation import NestedSaturation
+
+#: size of ``attitude_reference`` per representation of the extraction/tracker pair.
+REFERENCE_SIZE = {"rotation_matrix": RotationExtraction.reference_size,
+                  "quaternion": QuaternionExtraction.reference_size,
+                  "euler": EulerExtraction.reference_size}
+
 
 def _is_float_or_autodiff(T):
     from pydrake.autodiffutils import AutoDiffXd
@@ -213,7 +221,7 @@ def AttitudeTracker_(T):
             self.representation = self.stabilizer.representation
             quat = self.representation == "quaternion"
             self._na = 4 if quat else 9
-            ref_size = (QuaternionExtraction if quat else RotationExtraction).reference_size
+            ref_size = REFERENCE_SIZE[self.representation]
             self.reference_port = self.DeclareVectorInputPort("attitude_reference", ref_size)
             self.state_port = self.DeclareVectorInputPort("attitude_state", self._na + 3)
             self.DeclareVectorOutputPort("control", 4, self._calc,
@@ -226,7 +234,10 @@ def AttitudeTracker_(T):
             r = self.reference_port.Eval(context)
             s = self.state_port.Eval(context)
             na = self._na
-            if na == 9:
+            if self.representation == "euler":
+                ref = (r[0], r[1:4], r[4:7], r[7:10])
+                att = s[0:9].reshape(3, 3)
+            elif na == 9:
                 ref = (r[0], r[1:10].reshape(3, 3), r[10:13], r[13:16])
                 att = s[0:9].reshape(3, 3)
             else:

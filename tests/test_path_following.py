@@ -1,5 +1,7 @@
 """Path following by feedback linearisation (thesis Chapter 3)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydrake import symbolic as sym
@@ -291,3 +293,255 @@ def test_taylor_arithmetic_is_exact_on_known_series():
     assert np.isclose(y.derivative(0), g(0.3))
     assert np.isclose(y.derivative(1), d1, rtol=1e-3)
     assert np.isclose(y.derivative(2), d2, rtol=1e-3)
+
+
+# --------------------------------------------------------------------------
+# Scalar types: AutoDiffXd and Expression (exact derivatives for Linearize)
+# --------------------------------------------------------------------------
+def _controller_eval(system, chi):
+    """(control (4), path_outputs (4), d(zeta, zeta_dot)/dt (2)) of a controller at chi."""
+    ctx = system.CreateDefaultContext()
+    system.GetInputPort("plant_state").FixValue(ctx, chi[0:12])
+    ctx.SetContinuousState(chi[12:14])
+    return np.concatenate([np.asarray(system.GetOutputPort("control").Eval(ctx)).reshape(-1),
+                           np.asarray(system.GetOutputPort("path_outputs").Eval(ctx)).reshape(-1),
+                           np.asarray(system.EvalTimeDerivatives(ctx).CopyToVector()).reshape(-1)])
+
+
+def _expression_path():
+    """An ellipse whose speed and yaw profiles use every function of the YAML grammar."""
+    return ellipse(speed="2 + 0.5*sin(atan2(x2, x1)) + 0.1*tanh(x1/5)",
+                   yaw="0.2*cos(x1/12) + abs(x2)/40 - sqrt(1 + x1**2/100) + tan(0.1*x2/8) "
+                       "+ exp(-x1/50)")
+
+
+def test_taylor_elementary_functions_are_exact():
+    """Each Taylor function of u(t) against pydrake.symbolic's k-th derivatives at t = 0."""
+    from math import factorial
+    from se3drake.path_following import Taylor
+    tv = sym.Variable("t")
+    cu = [0.3, 0.7, -0.4, 0.1, 0.05]
+    u_s = sum(c * tv ** k for k, c in enumerate(cu))
+    w_s = 1.2 - 0.5 * tv + 0.3 * tv ** 2
+    u, w = Taylor(list(cu)), Taylor([1.2, -0.5, 0.3, 0.0, 0.0])
+    cases = {"sin": (np.sin(u), sym.sin(u_s)), "cos": (np.cos(u), sym.cos(u_s)),
+             "tan": (np.tan(u), sym.tan(u_s)), "tanh": (np.tanh(u), sym.tanh(u_s)),
+             "exp": (np.exp(u), sym.exp(u_s)), "log": (np.log(u), sym.log(u_s)),
+             "sqrt": (np.sqrt(u), sym.sqrt(u_s)), "atan": (np.arctan(u), sym.atan(u_s)),
+             "asin": (np.arcsin(u), sym.asin(u_s)), "acos": (np.arccos(u), sym.acos(u_s)),
+             "atan2": (np.arctan2(u, w), sym.atan2(u_s, w_s)),
+             "pow": (u ** 1.7, u_s ** 1.7), "rpow": (2.0 ** u, sym.exp(u_s * np.log(2.0))),
+             "quotient": ((u * w - 1.0) / (2.0 - u), (u_s * w_s - 1.0) / (2.0 - u_s))}
+    for name, (tay, ex) in cases.items():
+        d = ex
+        for k in range(5):
+            ref = d.Evaluate({tv: 0.0})
+            assert np.isclose(tay.derivative(k), ref, rtol=1e-11, atol=1e-11), (name, k)
+            d = d.Differentiate(tv)
+    # AutoDiffXd coefficients carry d/dp of every Taylor coefficient (p = u(0))
+    from pydrake.autodiffutils import AutoDiffXd
+    ua = Taylor([AutoDiffXd(0.3, [1.0])] + cu[1:])
+    s1 = np.tanh(ua).c
+    h = 1e-6
+    for k in range(5):
+        fd = (np.tanh(Taylor([0.3 + h] + cu[1:])).c[k] - np.tanh(Taylor([0.3 - h] + cu[1:])).c[k]) \
+            / (2 * h)
+        assert np.isclose(s1[k].derivatives()[0], fd, rtol=1e-7, atol=1e-9)
+    assert factorial(4) * s1[4].value() == pytest.approx(np.tanh(u).derivative(4))
+
+
+def test_generic_linear_solvers():
+    from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
+    from se3drake.path_following import solve_cramer, solve_generic
+    rng = np.random.default_rng(7)
+    A = rng.standard_normal((4, 4))
+    A[0, 0] = 0.0          # needs a row exchange
+    A[3, 0] = 0.0
+    b = rng.standard_normal(4)
+    x = np.linalg.solve(A, b)
+    Aa = np.array([[AutoDiffXd(A[i, j], np.eye(16)[4 * i + j]) for j in range(4)]
+                   for i in range(4)], dtype=object)
+    xa = solve_generic(Aa, b.astype(object))
+    assert np.allclose(ExtractValue(xa).reshape(-1), x, rtol=1e-12)
+    # d x / d A_ij = -A^-1 E_ij x
+    Ai = np.linalg.inv(A)
+    ref = np.column_stack([-Ai @ np.outer(np.eye(4)[i], np.eye(4)[j]) @ x
+                           for i in range(4) for j in range(4)])
+    assert np.allclose(ExtractGradient(xa), ref, rtol=1e-10, atol=1e-12)
+    assert np.allclose(solve_cramer(A.astype(object), b.astype(object)).astype(float), x,
+                       rtol=1e-10)
+
+
+@pytest.mark.parametrize("which", ["circle", "expression_profiles"])
+def test_controller_autodiff_matches_float_and_finite_differences(which):
+    from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+    from se3drake.path_following import PathFollowingController
+    path = horizontal_circle(speed=3.0) if which == "circle" else _expression_path()
+    law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
+    ctrl = PathFollowingController(law)
+    ad = ctrl.ToAutoDiffXd()
+    rng = np.random.default_rng(11)
+    for _ in range(2):
+        chi = random_state(rng, path)
+        y = _controller_eval(ctrl, chi)
+        assert np.allclose(y[[1, 2, 3, 9]], law.control(chi)[[1, 2, 3, 0]], rtol=1e-14)
+        ya = _controller_eval(ad, InitializeAutoDiff(chi).reshape(-1))
+        assert np.allclose(ExtractValue(ya).reshape(-1), y, rtol=1e-12, atol=1e-12)
+        h = 1e-6
+        fd = np.column_stack([(_controller_eval(ctrl, chi + h * e)
+                               - _controller_eval(ctrl, chi - h * e)) / (2 * h)
+                              for e in np.eye(14)])
+        err = np.abs(ExtractGradient(ya) - fd)
+        assert np.max(err) < 1e-5 * max(1.0, np.max(np.abs(fd))), np.max(err)
+        # the thrust output is the state zeta itself: an exact unit row
+        assert np.array_equal(ExtractGradient(ya)[0], np.eye(14)[12])
+
+
+def test_outputs_obey_the_designed_linear_dynamics_exactly():
+    """Feedback linearisation (3.7)-(3.8): along the closed loop, d xi/dt = A_cl xi with
+    A_cl block-companion of the chosen poles.  d xi/dt = (d xi/d chi, AutoDiffXd) times
+    the vector field of the Drake diagram (plant + controller)."""
+    from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+    path = _expression_path()
+    poles = dict(path=(-1.0, -1.5, -2.0, -2.5), speed=(-0.7, -1.2, -3.0), yaw=(-2.0, -3.0))
+    law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G, poles=poles)
+    plant = VehiclePlant(mass=M, inertia=J, gravity=G, representation="euler")
+    loop = build_path_following_loop(plant, law, log=False)
+    blocks = [poles["path"], poles["path"], poles["speed"], poles["yaw"]]
+    Acl = np.zeros((13, 13))
+    o = 0
+    for p in blocks:
+        r = len(p)
+        Acl[o:o + r - 1, o + 1:o + r] = np.eye(r - 1)
+        Acl[o + r - 1, o:o + r] = -np.poly(p)[1:][::-1]       # monic, roots = poles
+        o += r
+    assert np.allclose(np.sort(np.linalg.eigvals(Acl).real),
+                       np.sort(np.concatenate(blocks)), atol=1e-6)
+    rng = np.random.default_rng(12)
+    for _ in range(3):
+        chi = random_state(rng, path)
+        ctx = loop.diagram.CreateDefaultContext()
+        set_loop_state(loop, ctx, chi)
+        F = loop.diagram.EvalTimeDerivatives(ctx).CopyToVector()
+        xi_ad = law.evaluate(InitializeAutoDiff(chi).reshape(-1))[0]
+        L = ExtractGradient(xi_ad)
+        xi = ExtractValue(xi_ad).reshape(-1)
+        assert np.max(np.abs(xi)) > 0.1                       # off Gamma*
+        assert np.allclose(L @ F, Acl @ xi, rtol=1e-9, atol=1e-9 * np.max(np.abs(Acl @ xi)))
+
+
+def test_linearize_closed_loop_off_equilibrium_matches_finite_differences():
+    from pydrake.systems.framework import InputPortSelection, OutputPortSelection
+    from pydrake.systems.primitives import Linearize
+    path = horizontal_circle(speed=3.0)
+    law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
+    plant = VehiclePlant(mass=M, inertia=J, gravity=G, representation="euler")
+    loop = build_path_following_loop(plant, law, log=False)
+    chi = random_state(np.random.default_rng(13), path)
+    ctx = loop.diagram.CreateDefaultContext()
+    set_loop_state(loop, ctx, chi)
+    # A point of the loop is not an equilibrium (the vehicle moves along C): no check.
+    with pytest.raises(RuntimeError, match="equilibrium"):
+        Linearize(loop.diagram, ctx, InputPortSelection.kNoInput, OutputPortSelection.kNoOutput)
+    lin = Linearize(loop.diagram, ctx, InputPortSelection.kNoInput,
+                    OutputPortSelection.kNoOutput, equilibrium_check_tolerance=np.inf)
+    x0 = ctx.get_continuous_state_vector().CopyToVector()
+
+    def F(x):
+        c = loop.diagram.CreateDefaultContext()
+        c.SetContinuousState(x)
+        return loop.diagram.EvalTimeDerivatives(c).CopyToVector()
+    h = 1e-6
+    fd = np.column_stack([(F(x0 + h * e) - F(x0 - h * e)) / (2 * h) for e in np.eye(14)])
+    assert lin.A().shape == (14, 14)
+    assert np.max(np.abs(lin.A() - fd)) < 1e-5 * np.max(np.abs(fd))
+
+
+def test_autodiff_controller_stops_at_singularities():
+    from pydrake.autodiffutils import InitializeAutoDiff
+    from se3drake.path_following import PathFollowingController
+    path = horizontal_circle(speed=3.0)
+    law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
+    ad = PathFollowingController(law).ToAutoDiffXd()
+    chi = ManifoldMap(path)([10.0, 0.0, 20.0])
+    for k, val, what in ((12, 1e-6, "zeta"), (6, np.pi / 2 - 1e-4, "cos\\(phi\\)"),
+                         (7, -np.pi / 2 + 1e-4, "cos\\(theta\\)")):
+        bad = chi.copy()
+        bad[k] = val
+        with pytest.raises(SingularConfigurationError, match=what):
+            _controller_eval(ad, InitializeAutoDiff(bad).reshape(-1))
+        with pytest.raises(SingularConfigurationError, match=r"t = 2\.5 s: " + what):
+            law.control(InitializeAutoDiff(bad).reshape(-1), t=InitializeAutoDiff([2.5])[0, 0])
+
+
+def test_controller_to_symbolic_evaluates_to_the_float_outputs():
+    from se3drake.path_following import PathFollowingController
+    path = _expression_path()
+    law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
+    ctrl = PathFollowingController(law)
+    sy = ctrl.ToSymbolic()
+    cv = sym.MakeVectorVariable(14, "c")
+    with np.errstate(invalid="ignore"):
+        ys = _controller_eval(sy, np.array([sym.Expression(v) for v in cv]))
+    assert all(len(e.GetVariables()) > 0 for e in ys[1:8])
+    rng = np.random.default_rng(14)
+    for _ in range(2):
+        chi = random_state(rng, path)
+        env = dict(zip(cv, chi))
+        assert np.allclose([e.Evaluate(env) for e in ys], _controller_eval(ctrl, chi),
+                           rtol=1e-9, atol=1e-9)
+
+
+# --------------------------------------------------------------------------
+# YAML speed / yaw profiles as expressions
+# --------------------------------------------------------------------------
+def test_yaml_expression_profiles_give_the_python_callables_control(tmp_path):
+    from se3drake.path_scenario import make_law
+    text = (Path("diagrams/thesis/fig3_4_path_circle_alpha3.yaml").read_text()
+            .replace("  speed: 3.0\n  yaw: 0.0\n",
+                     '  alpha_expr: "3 + 0.5*sin(atan2(x2, x1))"\n'
+                     '  beta_expr: "0.3*cos(atan2(x2, x1)) - pi/8"\n'))
+    assert "alpha_expr" in text
+    f = tmp_path / "expr.yaml"
+    f.write_text(text)
+    sc = load_path_scenario(f)
+    law = make_law(sc)
+    ref = PathFollowingLaw(
+        horizontal_circle(radius=10.0, height=20.0,
+                          speed=lambda x: 3 + 0.5 * np.sin(np.arctan2(x[1], x[0])),
+                          yaw=lambda x: 0.3 * np.cos(np.arctan2(x[1], x[0])) - np.pi / 8),
+        mass=M, inertia=np.diag([1.2416] * 3), gravity=9.81)
+    rng = np.random.default_rng(15)
+    for _ in range(3):
+        chi = random_state(rng, law.path)
+        u = law.control(chi)
+        assert np.allclose(u, ref.control(chi), rtol=1e-12, atol=1e-12)
+        e = law.path.evaluate(chi[0:3])
+        th = np.arctan2(chi[1], chi[0])
+        assert e["alpha"] == pytest.approx(3 + 0.5 * np.sin(th))
+        assert e["beta"] == pytest.approx(0.3 * np.cos(th) - np.pi / 8)
+    # the varying speed changes the control (the expression is not ignored)
+    plain = PathFollowingLaw(horizontal_circle(), mass=M, inertia=np.diag([1.2416] * 3),
+                             gravity=9.81)
+    assert not np.allclose(plain.control(chi), u)
+    # Remark 3.2.1 bound with alpha up to 3.5 m/s on r = 10 m
+    assert acceleration_bound(law.path)["K1"] == pytest.approx(3.5, rel=1e-3)
+
+
+def test_yaml_expression_profiles_reject_unsafe_or_unknown_tokens(tmp_path):
+    from se3drake.paths import ProfileExpressionError, expression_profile
+    base = Path("diagrams/thesis/fig3_4_path_circle_alpha3.yaml").read_text()
+    cases = {"__import__('os')": "__import__", "x1.real": "x1.real", "x4 + 1": "x4",
+             "x1 ^ 2": "\\^", "open('f')": "open", "'3'": "constant '3'", "x1 % 2": "%"}
+    for expr, token in cases.items():
+        f = tmp_path / "bad.yaml"
+        f.write_text(base.replace("  speed: 3.0\n", f'  alpha_expr: "{expr}"\n'))
+        with pytest.raises(ProfileExpressionError,
+                           match=f"fig3_4_path_circle_alpha3.*alpha_expr.*{token}"):
+            load_path_scenario(f)
+    with pytest.raises(ProfileExpressionError, match="sin takes 1 argument"):
+        expression_profile("sin(x1, x2)", "k")
+    # a number together with an expression is ambiguous
+    f.write_text(base.replace("  yaw: 0.0\n", '  yaw: 0.5\n  beta_expr: "0.1*x1"\n'))
+    with pytest.raises(ProfileExpressionError, match="either yaw .* or beta_expr"):
+        load_path_scenario(f)

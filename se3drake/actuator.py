@@ -288,10 +288,11 @@ def connect_actuator(builder, plant, model, translational_state=None):
     return act
 
 
-def actuated_vehicle(plant, model, name="actuated_vehicle"):
-    """Plant + actuator as one block: a Diagram with input ``command`` (and
-    ``disturbance``) and outputs the plant's ports plus ``actuator_state``,
-    ``control`` (the u the actuator applies) and ``wrench``.
+def actuated_vehicle(plant, model, name="actuated_vehicle", with_disturbance=False):
+    """Plant + actuator as one block: a Diagram with input ``command`` (and, with
+    ``with_disturbance=True``, ``disturbance``: an external wrench, force in I and
+    torque in B, that must then be connected) and outputs the plant's ports plus
+    ``actuator_state``, ``control`` (the u the actuator applies) and ``wrench``.
 
     ``diagram.plant`` and ``diagram.actuator`` give the parts (for setting states).
     """
@@ -299,12 +300,15 @@ def actuated_vehicle(plant, model, name="actuated_vehicle"):
     b.AddSystem(plant)
     plant.set_name("plant")
     act = connect_actuator(b, plant, model)
-    dist = b.AddSystem(Adder(2, 6))
-    dist.set_name("wrench_sum")
-    b.Connect(act.GetOutputPort("wrench"), dist.get_input_port(0))
-    b.Connect(dist.get_output_port(0), plant.GetInputPort("disturbance"))
+    if with_disturbance:
+        dist = b.AddSystem(Adder(2, 6))
+        dist.set_name("wrench_sum")
+        b.Connect(act.GetOutputPort("wrench"), dist.get_input_port(0))
+        b.Connect(dist.get_output_port(0), plant.GetInputPort("disturbance"))
+        b.ExportInput(dist.get_input_port(1), "disturbance")
+    else:
+        b.Connect(act.GetOutputPort("wrench"), plant.GetInputPort("disturbance"))
     b.ExportInput(act.GetInputPort("command"), "command")
-    b.ExportInput(dist.get_input_port(1), "disturbance")
     for i in range(plant.num_output_ports()):
         port = plant.get_output_port(i)
         b.ExportOutput(port, port.get_name())

@@ -70,7 +70,7 @@ def clip_scalar(x, lo, hi):
     """
     below = x < lo
     if type(below) is Formula:
-        raise TypeError("actuator limits clip their commands, which symbolic Expression "
+        raise RuntimeError("actuator limits clip their commands, which symbolic Expression "
                         "cannot do; use float or AutoDiffXd")
     if below:
         return x * 0.0 + lo, 1.0

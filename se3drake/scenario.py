@@ -28,6 +28,12 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from .attitude_extraction import QuaternionExtraction, RotationExtraction
 from .attitude_stabilizer import ModifiedTrace, QuaternionPD
 from .coaxial_helicopter import CoaxialHelicopter
+from .quadrotor import Quadrotor
+from .satellite import Satellite
+from .underwater_vehicle import UnderwaterVehicle
+from .quadrotor import Quadrotor
+from .satellite import Satellite
+from .underwater_vehicle import UnderwaterVehicle
 from .complementary_filter import ComplementaryFilter, MeasuredState
 from .euler_attitude import EulerExtraction, EulerTracker
 from .disturbances import RandomWrench
@@ -109,7 +115,7 @@ class Scenario:
     estimator: Optional[Union[ComplementaryFilter, MeasuredState]] = None
     #: None: the tracker's u drives the plant; otherwise the physical actuators
     #: (rotors, wheels, fins, moving mass) with their allocation (se3drake.actuator).
-    actuator: Optional[Union[CoaxialHelicopter]] = None
+    actuator: Optional[Union[CoaxialHelicopter, Quadrotor, Satellite, UnderwaterVehicle]] = None
     #: a sample-and-hold delay on named command channels (Section 6.3's moving mass).
     sample_and_hold: Optional[SampleAndHold] = None
 

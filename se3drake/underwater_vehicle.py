@@ -35,7 +35,7 @@ Defaults: a small AUV of the REMUS-100 class (Prestero, MIT 2001, 1.6 m, 31 kg):
 ``rho = 1025 kg/m^3`` (sea water), ``c_L = 3.12 1/rad``, ``S_R = S_S = 0.0133 m^2``
 (a pair of 6.65e-3 m^2 fins in each plane), ``x_R = x_S = -0.638 m``,
 ``max_fin_angle = 0.24 rad`` (13.6 deg), ``max_thrust = 20 N``, ``min_speed = 0.3 m/s``.
-At 1.5 m/s the fins give up to 3.5 N m.
+At 1.5 m/s the fins give up to 7.3 N m (|k| = 13.6 N m s^2/rad a plane).
 
 Scalar types: float and AutoDiffXd; not symbolic Expression (the limits clip, see
 :func:`~se3drake.satellite.clip_scalar`).

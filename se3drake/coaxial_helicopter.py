@@ -35,7 +35,7 @@ Section 6.1), off by default:
 - ``rotor_gyroscopic``: the rotors' angular momentum ``h_r = J_rz (Omega_t - Omega_b) e3``
   adds ``-Omega x h_r`` to the body torque;
 - ``reaction_force``: the mass is moved by a servo, ``r'' = w^2 (r_cmd - r) - 2 zeta w r'``
-  (states r_x, r_y and their rates), and pushes back on the body with
+  (states ``rx_servo, ry_servo`` and their rates), and pushes back on the body with
   ``F_r = -m (r_x'', r_y'', 0)`` (body frame) at ``p_m = (r_x, r_y, z_m)``; its moment
   about the centre of mass is ``(p_m - c) x F_r``.  F_r is internal, so the centre of
   mass's motion (the plant's x, v) is unchanged.
@@ -125,7 +125,8 @@ class CoaxialHelicopter:
     @property
     def state_names(self):
         base = ("Omega_t", "Omega_b")
-        return base + (("rx", "ry", "rx_dot", "ry_dot") if self.reaction_force else ())
+        return base + (("rx_servo", "ry_servo", "rx_servo_dot", "ry_servo_dot")
+                       if self.reaction_force else ())
 
     @property
     def total_mass(self):

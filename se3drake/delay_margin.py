@@ -448,18 +448,17 @@ def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
         return _margin_result(None, 0.0, [0.0], [rho(0.0)], h, dmax, step, [])
     grid, radii = [], []
     first_unstable = None
-    stop = dmax
-    n_pts = int(math.floor(dmax / step + 1e-9)) + 1
-    for i in range(n_pts):
-        d = i * step
-        if d > stop + 1e-12:
-            break
+    d = 0.0
+    while d <= dmax + 1e-12:
         grid.append(d)
         radii.append(rho(d))
         if first_unstable is None and not stable(d):
-            first_unstable = i
-            # keep scanning past the crossing to show a return to stability
-            stop = min(dmax, max(2.0 * d, d + 8.0 * h))
+            first_unstable = len(grid) - 1
+        # fine steps up to the first loss of stability, then coarser ones (h/2) to the
+        # scan's end, only to show a return to stability
+        d = (len(grid) * step if first_unstable is None
+             else grid[-1] + max(step, h / 2.0))
+    stop = dmax
     if not grid or grid[-1] < stop - 1e-12:
         grid.append(stop)
         radii.append(rho(stop))
@@ -469,7 +468,7 @@ def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
     end = first_unstable if first_unstable is not None else len(grid) - 1
     refined = []
     for i in range(1, end):
-        if radii[i] >= radii[i - 1] and radii[i] >= radii[i + 1]:
+        if radii[i] > radii[i - 1] and radii[i] >= radii[i + 1]:
             dm, rm = _golden_max(rho, grid[i - 1], grid[i + 1], tol)
             refined.append({"near_s": grid[i], "max_radius": rm, "at_s": dm})
             if rm >= 1.0 - NEUTRAL_TOL:

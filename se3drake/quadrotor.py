@@ -79,8 +79,9 @@ Default constants (a 2 kg quadrotor, Table 5.1's mass)
 in all); ``k_speed = 0.005 N m s``: the speed loop's time constant at hover
 ``I_rz / (2 b Omega + k_speed) = 11 ms`` (open loop: 0.15 s).
 
-Scalar types: float and AutoDiffXd; not symbolic Expression (every function clips,
-see :func:`~se3drake.satellite.clip_scalar`).
+Scalar types: float and AutoDiffXd everywhere; symbolic Expression in the physical
+model (:meth:`~Quadrotor.wrench`, :meth:`~Quadrotor.derivatives`; limits as symbolic
+min/max, see :func:`~se3drake.satellite.clip_scalar`), not in the allocation.
 """
 
 import math
@@ -88,7 +89,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .satellite import _flag, _positive, clip_scalar
+from .satellite import _flag, _positive, clip_scalar, refuse_symbolic
 
 
 def _sqrt(x):
@@ -192,6 +193,7 @@ class Quadrotor:
 
     def allocate(self, u_d, state, vehicle):
         """Motor torques realising u_d (module doc, steps 1-3); flags per rotor."""
+        refuse_symbolic(u_d[0], "Quadrotor.allocate")
         w2, flags = self._speed_squared(u_d)
         b, k, top = self.b, self.k_speed, self.max_motor_torque
         cmd = []

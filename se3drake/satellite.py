@@ -50,33 +50,46 @@ Allocation is the identity with these clippings; with ``gyroscopic = True`` it a
 cancels the known gyroscopic torque (``tau_w = tau_d + Omega x h_w``), so the body
 receives ``tau_d`` while nothing is clipped.
 
-Scalar types: float and AutoDiffXd (the clippings compare values; see
-:func:`clip_scalar`); symbolic Expression is not supported (every function clips).
+Scalar types: float and AutoDiffXd everywhere (the clippings compare values, see
+:func:`clip_scalar`); symbolic Expression in the physical model (:meth:`wrench`,
+:meth:`derivatives`: limits as symbolic min/max, which Drake's diagram building
+needs), not in :meth:`allocate`.
 """
 
 import math
 from dataclasses import dataclass
 
 import numpy as np
+import pydrake.symbolic as sym
 from pydrake.symbolic import Formula
 
 
 def clip_scalar(x, lo, hi):
     """``(y, flag)``: x clipped to ``[lo, hi]`` and 1.0 if it was clipped (else 0.0).
 
-    Works on float and AutoDiffXd (whose comparisons compare values); a clipped
-    AutoDiffXd keeps its derivative vector's size with zero derivatives.  Symbolic
-    Expression is refused (TypeError): clipping is a branch on the value.
+    Works on float and AutoDiffXd (whose comparisons compare values; a clipped
+    AutoDiffXd keeps its derivative vector's size, with zero derivatives) and on
+    symbolic Expression (``min(max(x, lo), hi)`` and an ``if_then_else`` flag): Drake's
+    direct-feedthrough analysis evaluates an :class:`~se3drake.actuator.Actuator`
+    symbolically when a diagram is built, so the physical models (``wrench``,
+    ``derivatives``) must accept Expression.
     """
     below = x < lo
     if type(below) is Formula:
-        raise RuntimeError("actuator limits clip their commands, which symbolic Expression "
-                        "cannot do; use float or AutoDiffXd")
+        return (sym.min(sym.max(x, lo), hi),
+                sym.if_then_else(sym.logical_or(below, x > hi), 1.0, 0.0))
     if below:
         return x * 0.0 + lo, 1.0
     if x > hi:
         return x * 0.0 + hi, 1.0
     return x, 0.0
+
+
+def refuse_symbolic(x, where):
+    """TypeError when x is a symbolic Expression (for the allocations, which branch)."""
+    if isinstance(x, sym.Expression):
+        raise TypeError(f"{where}: the allocation branches on values (limits, "
+                        "low speed) and supports float and AutoDiffXd, not symbolic Expression")
 
 
 def _positive(owner, name, value, allow_inf=False):
@@ -140,7 +153,12 @@ class Satellite:
         out, flags = [], []
         for i in range(3):
             t, f = clip_scalar(tau[i], -tmax, tmax)
-            if (h[i] >= hmax and t < 0.0) or (h[i] <= -hmax and t > 0.0):
+            full = h[i] >= hmax
+            if type(full) is Formula:        # symbolic (physical model only)
+                stop = sym.logical_or(sym.logical_and(full, t < 0.0),
+                                      sym.logical_and(h[i] <= -hmax, t > 0.0))
+                t, f = sym.if_then_else(stop, 0.0, t), sym.if_then_else(stop, 1.0, f)
+            elif (full and t < 0.0) or (h[i] <= -hmax and t > 0.0):
                 t, f = t * 0.0, 1.0
             out.append(t)
             flags.append(f)
@@ -167,6 +185,7 @@ class Satellite:
 
     def allocate(self, u_d, state, vehicle):
         """(thrust, tau_w) = u_d (+ Omega x h_w when gyroscopic), clipped; flags."""
+        refuse_symbolic(u_d[0], "Satellite.allocate")
         thrust, f0 = clip_scalar(u_d[0], 0.0, self.max_thrust)
         tau = u_d[1:4]
         if self.gyroscopic:

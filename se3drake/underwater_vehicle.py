@@ -37,15 +37,16 @@ Defaults: a small AUV of the REMUS-100 class (Prestero, MIT 2001, 1.6 m, 31 kg):
 ``max_fin_angle = 0.24 rad`` (13.6 deg), ``max_thrust = 20 N``, ``min_speed = 0.3 m/s``.
 At 1.5 m/s the fins give up to 7.3 N m (|k| = 13.6 N m s^2/rad a plane).
 
-Scalar types: float and AutoDiffXd; not symbolic Expression (the limits clip, see
-:func:`~se3drake.satellite.clip_scalar`).
+Scalar types: float and AutoDiffXd everywhere; symbolic Expression in the physical
+model (:meth:`~UnderwaterVehicle.wrench`; limits as symbolic min/max, see
+:func:`~se3drake.satellite.clip_scalar`), not in the allocation.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from .satellite import _positive, clip_scalar
+from .satellite import _positive, clip_scalar, refuse_symbolic
 
 
 def axial_speed(vehicle):
@@ -117,6 +118,7 @@ class UnderwaterVehicle:
 
     def allocate(self, u_d, state, vehicle):
         """(thrust, delta_R, delta_S) realising u_d's u1, u2, u3; flags (module doc)."""
+        refuse_symbolic(u_d[0], "UnderwaterVehicle.allocate")
         kR, kS = self.fin_coefficients()
         a, vmin = self.max_fin_angle, self.min_speed
         thrust, f0 = clip_scalar(u_d[0], 0.0, self.max_thrust)

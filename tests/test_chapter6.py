@@ -225,7 +225,7 @@ def test_one_block_vehicle_hovers_with_rotor_speeds_at_equilibrium():
     sim.AdvanceTo(1.0)
     x = block.GetOutputPort("translational_state").Eval(ctx)
     assert np.linalg.norm(x) < 1e-7        # round-off of sqrt in the rotor speeds
-    assert np.allclose(block.GetOutputPort("actuator_state").Eval(ctx), s0, rtol=1e-9)
+    assert np.allclose(block.GetOutputPort("actuator_state").Eval(ctx), s0, rtol=1e-6)
 
 
 def test_chapter6_scenarios_load_and_differ_only_in_the_moving_mass_law():

@@ -2,6 +2,8 @@
 
     se3drake simulate [SCENARIO.yaml] [--out DIR] [--duration S] [--meshcat] [--no-plots]
     se3drake linearize [SCENARIO.yaml] [--out DIR]
+    se3drake delay-margin SCENARIO.yaml [--out DIR] [--scale-gains NAME=f1,f2,...]
+                          [--max-delay S] [--no-simulate]
     se3drake compare A.yaml B.yaml ... [--out DIR]
     se3drake reproduce [--out analysis/thesis_reproduction.md]
     se3drake benchmark [--out analysis/benchmarks.md]
@@ -91,6 +93,42 @@ def _cmd_linearize(args):
           f"eigenvalues, {len(report['spurious_eigenvalues'])} spurious normal ones)")
     print(f"se3drake: wrote stability.json, stability.md, pole_map.png to {out}",
           file=sys.stderr)
+    return 0
+
+
+def _cmd_delay_margin(args):
+    from .delay_margin import delay_margin_report, parse_scale_gains, write_report
+    from .scenario import ScenarioError, load_scenario
+    try:
+        sc = load_scenario(args.scenario)
+        scale = parse_scale_gains(args.scale_gains) if args.scale_gains else None
+        if args.max_delay is not None and not args.max_delay > 0:
+            raise ValueError(f"--max-delay must be > 0, got {args.max_delay}")
+        rep = delay_margin_report(sc, scale_gains=scale, max_delay=args.max_delay,
+                                  simulate=not args.no_simulate)
+    except (ScenarioError, ValueError) as e:
+        print(f"se3drake delay-margin: {e}", file=sys.stderr)
+        return 2
+    out = write_report(rep, args.out)
+    ms = rep["max_stable_delay_s"]
+    margin = ("unstable at zero delay" if ms is None else
+              f"max stable delay {1e3 * ms:.3f} ms"
+              + (" (scan limit)" if rep["margin"]["bounded_by_scan_limit"] else ""))
+    print(f"{rep['scenario']}: {margin} (h = {1e3 * rep['sample_period_s']:g} ms); at the "
+          f"scenario's delay {1e3 * rep['scenario_delay_s']:g} ms: "
+          f"{'stable' if rep['stable_at_scenario_delay'] else 'unstable'}, spectral radius "
+          f"{rep['spectral_radius_at_scenario_delay']:.6f}")
+    for row in rep.get("curve", []):
+        v = row["max_stable_delay_s"]
+        print(f"  {row['field']} x {row['scale']:g}: "
+              + ("—" if v is None else f"{1e3 * v:.3f} ms")
+              + (f" ({row['error']})" if row.get("error") else ""))
+    sim = rep.get("simulation_check") or {}
+    for r in sim.get("runs", []):
+        print(f"  simulation at {r['delay_over_margin']:g} x margin: {r['observed']} "
+              f"(predicted {'stable' if r['predicted_stable'] else 'unstable'})")
+    print(f"se3drake: wrote {', '.join(json.loads((out / 'delay_margin.json').read_text())['files'])}"
+          f" to {out}", file=sys.stderr)
     return 0
 
 
@@ -191,6 +229,20 @@ def main(argv=None):
     lz.add_argument("scenario", nargs="?", default=None)
     lz.add_argument("--out", default="out", help="output directory (default: out)")
     lz.set_defaults(func=_cmd_linearize)
+
+    dmg = sub.add_parser("delay-margin", help="sampled-data loop with a delayed "
+                         "sample-and-hold: exact discretisation, largest stable delay")
+    dmg.add_argument("scenario", help="scenario YAML with sample_and_hold: {period, delay, "
+                     "channels}")
+    dmg.add_argument("--out", default="out/delay_margin", help="output directory")
+    dmg.add_argument("--scale-gains", default=None, metavar="NAME=f1,f2,...",
+                     help="a gain's dotted scenario field (tracker.KR, translational.K1, "
+                     "...) and scale factors: the margin per factor")
+    dmg.add_argument("--max-delay", type=float, default=None,
+                     help="end of the delay scan (s; default max(50 h, 4 d))")
+    dmg.add_argument("--no-simulate", action="store_true",
+                     help="skip the simulation cross-check")
+    dmg.set_defaults(func=_cmd_delay_margin)
 
     c = sub.add_parser("compare", help="run scenarios from the same initial condition and "
                        "tabulate settling, errors, tilt and control effort")

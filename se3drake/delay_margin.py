@@ -412,7 +412,7 @@ def default_max_delay(period, scenario_delay=0.0):
 
 
 def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
-                     tol=DELAY_TOL):
+                     tol=DELAY_TOL, beyond=4.0):
     """The largest d such that every delay in [0, d] is stable (module doc, 4).
 
     Args:
@@ -420,6 +420,9 @@ def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
         period: h (default: the scenario's).
         max_delay: the scan's end (default :func:`default_max_delay`).
         step: grid step (default h/8).
+        beyond: past the first loss of stability at d_u the scan goes on, in steps of
+            h/2, to ``min(max_delay, max(beyond d_u, d_u + 8 h))``, to show a return to
+            stability (not counted in the margin).
     Returns:
         dict: ``max_stable_delay_s`` (None if d = 0 is already unstable; the scan's end
         if no instability was found, then ``bounded_by_scan_limit``),
@@ -448,17 +451,18 @@ def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
         return _margin_result(None, 0.0, [0.0], [rho(0.0)], h, dmax, step, [])
     grid, radii = [], []
     first_unstable = None
+    stop = dmax
     d = 0.0
-    while d <= dmax + 1e-12:
+    while d <= stop + 1e-12:
         grid.append(d)
         radii.append(rho(d))
         if first_unstable is None and not stable(d):
             first_unstable = len(grid) - 1
-        # fine steps up to the first loss of stability, then coarser ones (h/2) to the
-        # scan's end, only to show a return to stability
+            stop = min(dmax, max(beyond * d, d + 8.0 * h))
+        # fine steps up to the first loss of stability, then coarser ones (h/2), only
+        # to show a return to stability
         d = (len(grid) * step if first_unstable is None
              else grid[-1] + max(step, h / 2.0))
-    stop = dmax
     if not grid or grid[-1] < stop - 1e-12:
         grid.append(stop)
         radii.append(rho(stop))

@@ -379,6 +379,120 @@ def chapter3(figures_dir=None, stream=sys.stderr):
     return lines
 
 
+CHAPTER6 = ("fig6_3_coaxial_hil", "fig6_3_coaxial_self_consistent")
+
+
+def chapter6_measures(res, window=20.0):
+    """Numbers of Section 6.3 from a coaxial run: final position, late peak-to-peak of
+    x3 and roll (last ``window`` s), largest moving-mass displacement, rotor-torque
+    range after the first 5 s."""
+    from .euler_attitude import euler_from_rotation
+    e = res.extra
+    names = list(res.scenario.actuator.command_names)
+    late = res.t >= res.t[-1] - window
+    roll = np.array([euler_from_rotation(R)[0] for R in res.R[late]])
+    after = res.t >= 5.0
+    tau = e["applied_command"][:, [names.index("tau_t"), names.index("tau_b")]]
+    r = e["applied_command"][:, [names.index("rx"), names.index("ry")]]
+    return {
+        "final_position_m": [float(v) for v in res.x[-1]],
+        "x3_peak_to_peak_late_m": float(np.ptp(res.x[late, 2])),
+        "roll_peak_to_peak_late_rad": float(np.ptp(roll)),
+        "max_displacement_mm": float(1e3 * np.abs(r).max()),
+        "rotor_torque_range_Nm": [float(tau[after].min()), float(tau[after].max())]
+        if after.any() else [float(tau.min()), float(tau.max())],
+        "max_position_error_m": float(np.linalg.norm(
+            res.x - np.asarray(res.scenario.target_position), axis=1).max()),
+        "duration_s": float(res.t[-1]),
+        "wall_time_s": float(res.wall_time_s),
+    }
+
+
+def chapter6(figures_dir=None, stream=sys.stderr):
+    """Section 6.3's hardware-in-the-loop run against ours: markdown lines."""
+    meas = {}
+    for name in CHAPTER6:
+        stream.write(f"reproduce: {name}\n")
+        sc = load_scenario(_scenario_path(name))
+        res = run(sc, progress=False)
+        meas[name] = chapter6_measures(res)
+        if figures_dir is not None:
+            from .plots import plot_actuators, plot_position_run
+            d = Path(figures_dir) / name
+            plot_position_run(d, res.t, res.x, res.v, res.R, res.u,
+                              np.asarray(sc.target_position, float), title=name,
+                              hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
+            plot_actuators(d, res.t, sc.actuator, res.extra, res.R, res.Omega, title=name)
+    h, c = meas[CHAPTER6[0]], meas[CHAPTER6[1]]
+    cmd = "`se3drake simulate diagrams/thesis/{}.yaml`"
+    hc, cc = cmd.format(CHAPTER6[0]), cmd.format(CHAPTER6[1])
+    x = h["final_position_m"]
+    tmin, tmax = h["rotor_torque_range_Nm"]
+
+    def yn(ok):
+        return "yes" if ok else "no"
+
+    lines = [
+        "## Chapter 6: the coaxial helicopter (Section 6.3)", "",
+        "Table 6.1 (body 2.0306 kg + moving mass 0.5 kg, full inertia), Table 6.2 (reference "
+        "(-5, -5, -5) m), Table 6.3 (M1j = 1, M2j = 3, K1 = K2 = 0.2, K3 = K4 = 0.017, "
+        "K5 = 0.1), the moving-mass command through a sample-and-hold with h = 0.03 s and "
+        "d = 0.2 s, the full model (reaction force of the moving mass, rotor gyroscopic "
+        "torque), 60 s. Rotor constants are ours (7.0 N m per rotor at hover). The thesis's "
+        "run was hardware in the loop (gyroscope platform, IMU, complementary filter, real "
+        "moving-mass mechanism); ours is a simulation with exact sensors.", "",
+        "Two readings of the printed moving-mass law ship (see "
+        "`se3drake/coaxial_helicopter.py`): `printed` (r = -tau2/|T_d|, tau1/|T_d|, as in the "
+        "transcript) and `self_consistent` (with the mass ratio M/m = 5.06 that the model "
+        "requires). They differ only in that ratio: the printed law realises m/M = 0.198 of "
+        "the roll and pitch torque the attitude controller asks for.", "",
+        "| thesis (HIL run) says | we measure (printed law) | reproduced? | command |",
+        "|---|---|---|---|",
+        f"| stable with the 0.2 s moving-mass delay | stable: max error "
+        f"{h['max_position_error_m']:.2f} m at the start, final position "
+        f"({x[0]:.3f}, {x[1]:.3f}, {x[2]:.3f}) m | yes | {hc} |",
+        f"| x1 and x3 reach -5 m | x1 = {x[0]:.3f} m, x3 = {x[2]:.3f} m after 60 s | "
+        f"{yn(abs(x[0] + 5) < 0.05 and abs(x[2] + 5) < 0.05)} | {hc} |",
+        f"| x2 settles at -4.75 m | x2 = {x[1]:.3f} m | {yn(abs(x[1] + 4.75) < 0.05)}: "
+        "a 0.25 m steady offset needs a persistent side force or attitude bias that the "
+        "exact-sensor simulation does not have (the HIL run's IMU/filter and mechanism "
+        "offsets are not modelled) | " + hc + " |",
+        f"| 0.3 m peak-to-peak in x3 (steady state) | {h['x3_peak_to_peak_late_m']:.4f} m over "
+        f"the last 20 s | {yn(abs(h['x3_peak_to_peak_late_m'] - 0.3) < 0.1)}: our loop's slow "
+        "mode (period about 4.2 s) decays; the thesis's sustained oscillation is a limit cycle "
+        "of the hardware (sensor noise, quantisation, friction of the mechanism) | " + hc + " |",
+        f"| 0.2 rad peak-to-peak in roll | {h['roll_peak_to_peak_late_rad']:.4f} rad over the "
+        f"last 20 s | {yn(abs(h['roll_peak_to_peak_late_rad'] - 0.2) < 0.07)}: same reason | "
+        + hc + " |",
+        f"| moving-mass displacements under 1 mm | at most {h['max_displacement_mm']:.3f} mm | "
+        f"{yn(h['max_displacement_mm'] < 1.0)} | {hc} |",
+        f"| rotor torques between 6 and 8 N m | {tmin:.2f} to {tmax:.2f} N m after the first "
+        f"5 s | {yn(tmin >= 6.0 and tmax <= 8.0)} (by our choice of rotor constants) | {hc} |",
+        f"| the moving mass follows its command as a 0.03 s sample-and-hold, 0.2 s late "
+        f"(Figure 6.7) | by construction (the SampleAndHoldDelay block), see "
+        f"`moving_mass.png` | yes | {hc} |",
+        "",
+        "| self-consistent reading (with M/m), same gains and delay | we measure | | command |",
+        "|---|---|---|---|",
+        f"| would the thesis's gains be stable? | no: the roll/pitch oscillation grows from "
+        f"about 1 s and the vehicle tumbles (max error {c['max_position_error_m']:.0f} m within "
+        f"{c['duration_s']:g} s) | the printed law is the reading that reproduces the "
+        f"thesis's stable flight | {cc} |", "",
+        f"Wall time: {h['wall_time_s']:.1f} s for the 60 s printed-law run (radau3), "
+        f"{c['wall_time_s']:.1f} s for the {c['duration_s']:g} s self-consistent run "
+        "(runge_kutta3). The rotor speed loop (pole near -(K5 + 2 b Omega)/J_rz = -4250 1/s) "
+        "makes the loop stiff; the implicit radau3 integrator takes about 8 times fewer steps "
+        "than runge_kutta3 for the stable run.", ""]
+    if figures_dir is not None:
+        rel = Path(figures_dir).relative_to(ROOT / "analysis")
+        for name in CHAPTER6:
+            lines += [f"![{name} position]({rel}/{name}/speed.png)",
+                      f"![{name} attitude]({rel}/{name}/attitude_rates.png)",
+                      f"![{name} inputs]({rel}/{name}/actuator_commands.png)", ""]
+        lines += [f"![moving mass]({rel}/{CHAPTER6[0]}/moving_mass.png)", ""]
+    return lines, meas
+
+
 def main(out="analysis/thesis_reproduction.md"):
     out = Path(out)
     if not out.is_absolute():
@@ -389,6 +503,8 @@ def main(out="analysis/thesis_reproduction.md"):
     more, _ = section_5_4_estimation(data, figures_dir=out.parent / "figures" / "estimation")
     lines += more
     lines += chapter3(figures_dir=out.parent / "figures" / "chapter3")
+    more, _ = chapter6(figures_dir=out.parent / "figures" / "chapter6")
+    lines += more
     head = [
         "# Thesis reproduction", "",
         "Regenerated by `se3drake reproduce` (this file, and the figures under "

@@ -51,8 +51,8 @@ sample_and_hold:
   delay: 0.2
   channels: [rx, ry]
 simulation:
-  duration: 60.0
-  integrator: radau3
+  duration: 6.0
+  integrator: runge_kutta3
   accuracy: 0.0001
   max_step: 0.03
   log_period: 0.01

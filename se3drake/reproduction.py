@@ -405,7 +405,21 @@ def chapter6_measures(res, window=20.0):
             res.x - np.asarray(res.scenario.target_position), axis=1).max()),
         "duration_s": float(res.t[-1]),
         "wall_time_s": float(res.wall_time_s),
+        "steps": int(res.steps),
+        "oscillation_period_s": _period(res.t, e["applied_command"][:, names.index("ry")]),
     }
+
+
+def _period(t, y, t0=10.0):
+    """Mean period (s) from the upward zero crossings of y after t0 (None if < 2)."""
+    m = t >= t0
+    if m.sum() < 3:
+        return None
+    t, y = t[m], y[m] - np.mean(y[m])
+    up = np.nonzero((y[:-1] < 0) & (y[1:] >= 0))[0]
+    if len(up) < 2:
+        return None
+    return float(np.mean(np.diff(t[up])))
 
 
 def chapter6(figures_dir=None, stream=sys.stderr):
@@ -459,8 +473,9 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         "offsets are not modelled) | " + hc + " |",
         f"| 0.3 m peak-to-peak in x3 (steady state) | {h['x3_peak_to_peak_late_m']:.4f} m over "
         f"the last 20 s | {yn(abs(h['x3_peak_to_peak_late_m'] - 0.3) < 0.1)}: our loop's slow "
-        "mode (period about 4.2 s) decays; the thesis's sustained oscillation is a limit cycle "
-        "of the hardware (sensor noise, quantisation, friction of the mechanism) | " + hc + " |",
+        f"mode (period {_fmt(h['oscillation_period_s'], 2)} s in the moving-mass command) "
+        "decays; the thesis's sustained oscillation is not in our model (a guess: sensor "
+        "noise, quantisation or friction of the real mechanism) | " + hc + " |",
         f"| 0.2 rad peak-to-peak in roll | {h['roll_peak_to_peak_late_rad']:.4f} rad over the "
         f"last 20 s | {yn(abs(h['roll_peak_to_peak_late_rad'] - 0.2) < 0.07)}: same reason | "
         + hc + " |",
@@ -478,11 +493,11 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         f"about 1 s and the vehicle tumbles (max error {c['max_position_error_m']:.0f} m within "
         f"{c['duration_s']:g} s) | the printed law is the reading that reproduces the "
         f"thesis's stable flight | {cc} |", "",
-        f"Wall time: {h['wall_time_s']:.1f} s for the 60 s printed-law run (radau3), "
-        f"{c['wall_time_s']:.1f} s for the {c['duration_s']:g} s self-consistent run "
-        "(runge_kutta3). The rotor speed loop (pole near -(K5 + 2 b Omega)/J_rz = -4250 1/s) "
-        "makes the loop stiff; the implicit radau3 integrator takes about 8 times fewer steps "
-        "than runge_kutta3 for the stable run.", ""]
+        f"Wall time: {h['wall_time_s']:.1f} s ({h['steps']} steps) for the 60 s printed-law "
+        f"run (radau3), {c['wall_time_s']:.1f} s ({c['steps']} steps) for the "
+        f"{c['duration_s']:g} s self-consistent run (runge_kutta3). The rotor speed loop "
+        "(pole near -(K5 + 2 b Omega)/J_rz = -4250 1/s with our constants) makes the loop "
+        "stiff, which is why the stable run uses the implicit radau3.", ""]
     if figures_dir is not None:
         rel = Path(figures_dir).relative_to(ROOT / "analysis")
         for name in CHAPTER6:

@@ -51,13 +51,21 @@ def _closed_form_roots(a, b, k, h, d):
     return np.roots(coeffs)
 
 
-def _same_multiset(a, b, tol):
+def _match_error(a, b):
+    """Largest distance of a greedy matching of two multisets of complex numbers."""
     a, b = list(a), list(b)
-    assert len(a) == len(b)
+    assert len(a) == len(b), (len(a), len(b))
+    worst = 0.0
     for z in a:
         j = int(np.argmin([abs(z - w) for w in b]))
-        assert abs(z - b[j]) < tol, (z, b[j])
+        worst = max(worst, abs(z - b[j]))
         b.pop(j)
+    return worst
+
+
+def _same_multiset(a, b, tol):
+    err = _match_error(a, b)
+    assert err < tol, err
 
 
 @pytest.mark.parametrize("d", [0.0, 0.013, 0.05, 0.1, 0.137, 0.3])
@@ -175,11 +183,15 @@ def test_non_monotone_stability_in_the_delay():
         W = math.sqrt(w * w + k * math.cos(W * tau))
     assert res["max_stable_delay_s"] == pytest.approx(tau - h / 2, abs=0.01)
     assert res["restabilises"]
-    # stable again once W tau passes pi - asin(...)
-    tau2 = (math.pi - math.asin(2 * zeta * w * W / k)) / W - h / 2
+    # stable again at the other branch, W tau = pi - asin(2 zeta w W / k)
+    W2 = w
+    for _ in range(50):
+        tau2 = (math.pi - math.asin(2 * zeta * w * W2 / k)) / W2
+        W2 = math.sqrt(w * w + k * math.cos(W2 * tau2))
     a, b = res["restabilised_intervals"][0]
-    assert abs(a - tau2) < 0.1 and b > a + 1.0
+    assert abs(a - (tau2 - h / 2)) < 0.03 and b > a + 1.0
     assert part.radius(0.5 * (tau + tau2)) > 1.0 > part.radius(a + 0.5)
+    assert res["first_unstable_delay_s"] - res["max_stable_delay_s"] <= dm.DELAY_TOL
 
 
 def test_unstable_at_zero_delay_has_no_margin():
@@ -218,10 +230,15 @@ def test_vehicle_open_loop_is_tangent_and_consistent(vehicle_part):
     sc.sample_and_hold = None
     ref = np.array([complex(*z) for z in linearize_scenario(sc)["eigenvalues"]])
     _same_multiset(np.linalg.eigvals(p.continuous_closed_loop()), ref, 1e-6)
-    # as h -> 0 with d = 0 the discrete eigenvalues are exp(lambda h)
-    h = 1e-4
-    lam = np.linalg.eigvals(p.matrix(0.0, period=h))
-    _same_multiset(lam[np.abs(lam) > 1e-6], np.exp(ref * h), 1e-7)
+    # as h -> 0 with d = 0 the discrete eigenvalues tend to exp(lambda h): log(z)/h is
+    # lambda to first order in h (the hold acts as a delay of about h/2)
+    errs = []
+    for h in (4e-4, 2e-4, 1e-4):
+        lam = np.linalg.eigvals(p.matrix(0.0, period=h))
+        lam_c = np.log(lam[np.abs(lam) > 1e-6]) / h
+        _same_multiset(lam_c, ref, h * np.max(np.abs(ref)) ** 2)
+        errs.append(_match_error(lam_c[np.abs(lam_c.imag) > 1.0], ref[np.abs(ref.imag) > 1.0]))
+    assert errs[0] > errs[1] > errs[2] and errs[1] / errs[2] == pytest.approx(2.0, rel=0.1)
     # the full embedding gives the same spectrum plus exp(-k_manifold h), 6 times
     A, B, C, D = p.info["embedding"]
     lam_full = np.linalg.eigvals(dm.sampled_data_matrix(A, B, C, D, 0.005, 0.013)[0])
@@ -230,16 +247,19 @@ def test_vehicle_open_loop_is_tangent_and_consistent(vehicle_part):
 
 
 def test_delay_margin_is_coordinate_free():
-    """Euler-angle plant (a chart, no normal directions) and rotation-matrix plant at a
-    yawed hover give the same discrete spectrum."""
+    """Euler-angle plant (a chart, no normal directions) and rotation-matrix plant (18
+    numbers, reduced to 12) at a yawed hover give the same discrete spectrum.  (At a
+    level attitude the ZYX increments are the body rotation vector, so even the
+    tangent matrices agree.)"""
     sc = _vehicle(d=0.013, heading=(0.0, 1.0, 0.0))
     a = dm.open_loop(sc)
     sc.vehicle.representation = "euler"
     b = dm.open_loop(sc)
     assert b.info["embedding_dimension"] == 12 and b.A_n.size == 0
-    assert not np.allclose(a.A, b.A)                  # different coordinates...
+    assert a.info["embedding_dimension"] == 18 and a.A_n.shape == (6, 6)
+    assert np.allclose(a.A, b.A, atol=1e-9) and np.allclose(a.B, b.B)
     _same_multiset(np.linalg.eigvals(a.matrix(0.013)), np.linalg.eigvals(b.matrix(0.013)),
-                   1e-8)                               # ...same spectrum
+                   1e-8)
 
 
 def test_fast_attitude_stage_margin_and_simulation(vehicle_part):
@@ -301,15 +321,17 @@ class _Lag:
     def equilibrium_state(self, u):
         return np.asarray(u, dtype=float)
 
+    # element by element: numpy's ufuncs on Expression arrays (the diagram's sparsity
+    # analysis at build time) raise spurious floating-point warnings
     def derivatives(self, command, state, vehicle):
-        return (np.asarray(command) - np.asarray(state)) / self.tau
+        return np.array([(c - s) / self.tau for c, s in zip(command, state)])
 
     def wrench(self, command, state, vehicle):
-        z = 0.0 * state[0:3]
+        z = np.array([s * 0.0 for s in state[0:3]])
         return np.asarray(state), z, z
 
     def allocate(self, u_d, state, vehicle):
-        return np.asarray(u_d), 0.0 * np.asarray(u_d)
+        return np.asarray(u_d), np.array([u * 0.0 for u in u_d])
 
 
 def test_actuator_states_are_euclidean_and_add_their_lag(vehicle_part):

@@ -5,7 +5,7 @@
 # (nested saturation (5.1) + rotation-matrix tracker (5.3)) from a displaced,
 # upright start to a hover target 1 m up.  Table 5.1's vehicle (m = 2 kg,
 # J = 1.2416 I kg m^2); the tracker's gains are lowered to the rotors' torque
-# authority (|u2|, |u3| <= d (f_max - f_hover) ~ 2.5 N m at hover, |u4| <= 0.33 N m);
+# authority at hover thrust (|u2|, |u3| <= d m g / 2 = 2.45 N m, |u4| <= m g / c = 0.33 N m);
 # the translational levels are Table 6.3's (M1j = 1, M2j = 3).  The rotors start at
 # their hover speeds (404 rad/s).
 # Run: se3drake simulate diagrams/quadrotor_hover.yaml --out out/quadrotor_hover

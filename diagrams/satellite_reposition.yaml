@@ -8,6 +8,10 @@
 # extraction is undefined), so the vehicle repositions in lunar gravity
 # (1.62 m/s^2) with the nested saturation's levels below it (M2j = 0.8, M1j = 0.3).
 # Table 5.1's vehicle (m = 2 kg, J = 1.2416 I kg m^2); upright start, moves 2.4 m.
+# Started at rest with h_w = 0, body and wheels keep J Omega + h_w = 0 throughout.
+# `se3drake linearize` reports "marginal": the three wheel momenta are a conserved
+# quantity (three zero eigenvalues; momentum dumping is not modelled), the 12 others
+# are stable.
 # Run: se3drake simulate diagrams/satellite_reposition.yaml --out out/satellite_reposition
 name: satellite_reposition
 description: "Satellite (thruster + three reaction wheels, Section 2.2) moving to a new position in lunar gravity."

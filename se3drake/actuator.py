@@ -30,9 +30,12 @@ The protocol of an actuator model (checked for every model by ``tests/test_actua
         # per command) marks commands clipped to the actuator's limits.
 
 ``vehicle`` is a :class:`VehicleSignals` (x, v, R, Omega).  Every function is
-written with numpy on the scalar type it is given (float, AutoDiffXd; Expression
-where the model has no clipping), so the LeafSystems below convert and Drake's
-``Linearize`` differentiates through them.
+written with numpy on the scalar type it is given (float, AutoDiffXd), so the
+LeafSystems below convert and Drake's ``Linearize`` differentiates through them.
+``wrench`` and ``derivatives`` must also accept symbolic Expression: Drake's
+``DiagramBuilder.Build()`` evaluates the Actuator symbolically to find its direct
+feedthrough (clip with :func:`se3drake.satellite.clip_scalar`, exact on Expression).
+``allocate`` may refuse Expression (a TypeError).
 
 Two LeafSystems wrap any model, declared once for every scalar type:
 

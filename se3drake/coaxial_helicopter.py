@@ -140,6 +140,9 @@ class CoaxialHelicopter:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"CoaxialHelicopter.{name} must be > 0, got {v!r}")
+        if not np.isfinite(self.mass_plane_offset):
+            raise ValueError("CoaxialHelicopter.mass_plane_offset must be finite, got "
+                             f"{self.mass_plane_offset!r}")
         if self.moving_mass_law not in ("self_consistent", "printed"):
             raise ValueError("CoaxialHelicopter.moving_mass_law must be 'self_consistent' or "
                              f"'printed', got {self.moving_mass_law!r}")
@@ -158,6 +161,9 @@ class CoaxialHelicopter:
 
     def equilibrium_state(self, u):
         u = np.asarray(u, dtype=float)
+        if not u[0] > 0 or abs(u[3]) * self.thrust_coefficient >= u[0] * self.drag_coefficient:
+            raise ValueError(f"CoaxialHelicopter: no rotor speeds hold u = {u.tolist()} "
+                             "(needs u1 > 0 and |u4| < (b/gamma) u1)")
         wt, wb = self.rotor_speeds(u[0], u[3])
         s = [wt, wb]
         if self.reaction_force:

@@ -319,7 +319,7 @@ def _check_analysable(scenario):
 def open_loop(scenario, equilibrium_tol=1e-8):
     """The scenario's :class:`OpenLoop` (module doc, 1)."""
     from .stability import (analysis_scenario, loop_bases, reduce_to_tangent,
-                            set_equilibrium)
+                            set_equilibrium, state_layout)
     _check_analysable(scenario)
     sc, removed = analysis_scenario(scenario)
     loop = build_cut_loop(sc)
@@ -364,6 +364,9 @@ def open_loop(scenario, equilibrium_tol=1e-8):
         "groups": [(g, list(ix)) for g, ix in groups],
         "removed_for_analysis": removed,
         "embedding": (A, B, C, D),
+        "tangent_basis": T,
+        "layout": {sys.get_name(): (sl.start, sl.stop)
+                   for sys, sl in state_layout(diagram, ctx).items()},
     }
     spec = sc.sample_and_hold
     return OpenLoop(A_t, Bx[:k, :], C @ T, D, A_n, float(spec.period), channels, info)
@@ -420,8 +423,8 @@ def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
         period: h (default: the scenario's).
         max_delay: the scan's end (default :func:`default_max_delay`).
         step: grid step (default h/8).
-        beyond: past the first loss of stability at d_u the scan goes on, in steps of
-            h/2, to ``min(max_delay, max(beyond d_u, d_u + 8 h))``, to show a return to
+        beyond: past the first loss of stability at d_u the scan goes on to
+            ``min(max_delay, max(beyond d_u, d_u + 8 h))``, to show a return to
             stability (not counted in the margin).
     Returns:
         dict: ``max_stable_delay_s`` (None if d = 0 is already unstable; the scan's end
@@ -459,10 +462,7 @@ def max_stable_delay(scenario_or_part, period=None, max_delay=None, step=None,
         if first_unstable is None and not stable(d):
             first_unstable = len(grid) - 1
             stop = min(dmax, max(beyond * d, d + 8.0 * h))
-        # fine steps up to the first loss of stability, then coarser ones (h/2), only
-        # to show a return to stability
-        d = (len(grid) * step if first_unstable is None
-             else grid[-1] + max(step, h / 2.0))
+        d = len(grid) * step
     if not grid or grid[-1] < stop - 1e-12:
         grid.append(stop)
         radii.append(rho(stop))
@@ -638,19 +638,39 @@ def _deviation(plant, s, x0, Rbar):
         s[0:3] - x0[0:3], s[3:6], so3_log(Rbar.T @ R), s[6 + na:9 + na]])))
 
 
-def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor=100.0,
-                       samples=400):
-    """Simulate the real loop (SampleAndHoldDelay with delay ``delay``) from hover
-    perturbed by ``perturbation`` (m, rad, rad/s along fixed directions).
+def dominant_mode_perturbation(part, delay, size=1e-3):
+    """The x-part of the eigenvector of the one-period map with the largest |z| at
+    ``delay``, as a perturbation of each subsystem's state ({name: vector}, embedding
+    coordinates), scaled so that its plant part has norm ``size``."""
+    M = part.matrix(delay)
+    lam, V = np.linalg.eig(M)
+    n = part.A.shape[0]
+    v = V[:n, int(np.argmax(np.abs(lam)))]
+    xi = v.real if np.linalg.norm(v.real) >= 0.3 * np.linalg.norm(v) else v.imag
+    plant_ix = [i for g, ix in part.info["groups"] if g in
+                ("position", "velocity", "attitude", "angular_velocity") for i in ix]
+    scale = np.linalg.norm(xi[plant_ix]) if plant_ix else np.linalg.norm(xi)
+    X = part.info["tangent_basis"] @ (xi * (size / max(scale, 1e-300)))
+    return {name: X[a:b] for name, (a, b) in part.info["layout"].items()}
 
-    Returns (t, deviation): the norm of (x - xbar, v, log(Rbar^T R), Omega), sampled
-    ``samples`` times; stops early once it exceeds ``grow_factor`` times its start.
+
+def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor=100.0,
+                       samples=400, direction=None):
+    """Simulate the real loop (SampleAndHoldDelay with delay ``delay``) from hover
+    perturbed by ``perturbation`` (m, rad, rad/s along fixed directions), or by
+    ``direction`` ({subsystem name: state increment}, e.g.
+    :func:`dominant_mode_perturbation`; attitudes put back on their manifold).
+
+    Returns (t, deviation, note): deviation the norm of (x - xbar, v, log(Rbar^T R),
+    Omega), sampled ``samples`` times; stops early once it exceeds ``grow_factor``
+    times its start (``note`` says why a run stopped).
     """
     from pydrake.systems.analysis import Simulator
     from ._system import SingularConfigurationError
-    from .geometry import so3_exp
+    from .geometry import project_to_so3, so3_exp
     from .simulate import build, configure_simulator
     from .stability import analysis_scenario, set_equilibrium
+    from .vehicle_plant import project_attitude
     sc, _ = analysis_scenario(scenario)
     sc.sample_and_hold = copy.deepcopy(sc.sample_and_hold)
     sc.sample_and_hold.delay = float(delay)
@@ -661,9 +681,23 @@ def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor
     eq = set_equilibrium(sc, loop, ctx)
     plant = loop.plant
     x0, Rbar = eq["plant_state"], eq["rotation"]
-    e = float(perturbation)
-    dp, da, dw = (e * v for v in _PERTURB)
-    s0 = plant.make_state(x0[0:3] + dp, np.zeros(3), Rbar @ so3_exp(da), dw)
+    if direction is None:
+        e = float(perturbation)
+        dp, da, dw = (e * v for v in _PERTURB)
+        s0 = plant.make_state(x0[0:3] + dp, np.zeros(3), Rbar @ so3_exp(da), dw)
+    else:
+        for sys in loop.diagram.GetSystems():
+            dx = direction.get(sys.get_name())
+            if dx is None or sys is plant:
+                continue
+            sub = sys.GetMyMutableContextFromRoot(ctx)
+            xs = sub.get_continuous_state_vector().CopyToVector() + dx
+            if sys is loop.estimator and xs.size == 12:
+                xs[0:9] = project_to_so3(xs[0:9].reshape(3, 3)).reshape(9)
+            sub.SetContinuousState(xs)
+        s0 = x0 + direction["plant"]
+        att = slice(6, plant.num_states - 3)
+        s0[att] = project_attitude(s0[att], plant.representation)
     pctx = plant.GetMyContextFromRoot(ctx)
     pctx.SetContinuousState(s0)
     sim.Initialize()
@@ -709,8 +743,14 @@ def _fit_rate(t, dev, t_from):
     return float(np.polyfit(tc, lm, 1)[0])
 
 
-def simulation_check(scenario, margin, part=None, factors=(0.8, 1.25), perturbation=1e-3):
-    """Simulate the real loop at ``factor * margin`` for each factor (module doc, 6)."""
+def simulation_check(scenario, margin, part=None, factors=(0.8, 1.25), perturbation=1e-3,
+                     max_duration=10.0, along_mode=True):
+    """Simulate the real loop at ``factor * margin`` for each factor (module doc, 6).
+
+    The start is hover perturbed along the dominant mode of the one-period map at that
+    delay (``along_mode``; the hold's buffer starts at its hover value, which excites
+    the other, faster modes a little) or along fixed directions.
+    """
     part = open_loop(scenario) if part is None else part
     h = part.period
     runs = []
@@ -719,21 +759,28 @@ def simulation_check(scenario, margin, part=None, factors=(0.8, 1.25), perturbat
         lam, rho = spectrum(part.matrix(d))
         predicted_stable = rho < 1.0 - NEUTRAL_TOL
         rate = math.log(rho) / h if rho > 0 else -np.inf
-        # long enough to see the slowest mode move by e^-5 (decay) or e^5 (growth)
-        duration = float(np.clip(5.0 / max(abs(rate), 1e-3), 2.0, 25.0))
-        t, dev, note = simulate_deviation(scenario, d, duration, perturbation)
+        # long enough to see the slowest mode move by e^-5 (decay) or e^5 (growth), at most
+        # max_duration
+        duration = float(np.clip(5.0 / max(abs(rate), 1e-3), 2.0, max_duration))
+        direction = dominant_mode_perturbation(part, d, perturbation) if along_mode else None
+        t, dev, note = simulate_deviation(scenario, d, duration, perturbation,
+                                          direction=direction)
         dev0 = dev[0]
         early = float(np.max(dev[t <= 0.25 * t[-1]]))
         tail = float(np.max(dev[t >= 0.9 * t[-1]]))
-        grew = bool((note is not None and "exceeded" in note) or tail > 3.0 * early)
-        decayed = bool(not grew and tail < 0.1 * early)
+        fit_from = 0.25 * t[-1]
+        fitted = _fit_rate(t, dev, fit_from)
+        grew = bool((note is not None and "exceeded" in note) or tail > 3.0 * early
+                    or (fitted is not None and fitted > 0 and tail > early))
+        decayed = bool(not grew and (tail < 0.1 * early
+                                     or (fitted is not None and fitted < 0 and tail < early)))
         observed = "grows" if grew else ("decays" if decayed else "inconclusive")
         fit_from = 0.25 * t[-1]
         runs.append({
             "delay_s": d, "delay_over_margin": float(f),
             "predicted_spectral_radius": rho, "predicted_stable": bool(predicted_stable),
             "predicted_rate_per_s": float(rate),
-            "observed": observed, "observed_rate_per_s": _fit_rate(t, dev, fit_from),
+            "observed": observed, "observed_rate_per_s": fitted,
             "agrees": (observed == "decays") == predicted_stable and observed != "inconclusive",
             "initial_deviation": float(dev0), "final_deviation": float(dev[-1]),
             "max_deviation": float(np.max(dev)), "simulated_s": float(t[-1]),
@@ -741,6 +788,8 @@ def simulation_check(scenario, margin, part=None, factors=(0.8, 1.25), perturbat
             "t": t.tolist(), "deviation": dev.tolist(),
         })
     return {"perturbation": float(perturbation),
+            "start": ("hover + the dominant mode of the one-period map at each delay"
+                      if along_mode else "hover + fixed directions"),
             "deviation": "|(x - xbar, v, log(Rbar^T R), Omega)| of the real loop "
                          "(SampleAndHoldDelay in place, nonlinear)",
             "runs": runs, "agrees": all(r["agrees"] for r in runs)}
@@ -768,7 +817,8 @@ def delay_margin_report(scenario, scale_gains=None, max_delay=None, simulate=Tru
     Acl = part.continuous_closed_loop()
     lam_c = np.linalg.eigvals(Acl)
     spur = np.exp(np.linalg.eigvals(part.A_n) * h) if part.A_n.size else np.zeros(0)
-    info = {k: v for k, v in part.info.items() if k not in ("embedding", "groups")}
+    info = {k: v for k, v in part.info.items()
+            if k not in ("embedding", "groups", "tangent_basis", "layout")}
     rep = {
         "scenario": scenario.name,
         "max_stable_delay_s": margin["max_stable_delay_s"],
@@ -900,9 +950,8 @@ def markdown(rep):
         if "skipped" in sim:
             lines += [f"Skipped: {sim['skipped']}.", ""]
         else:
-            lines += [f"The real loop (SampleAndHoldDelay in place) from hover perturbed by "
-                      f"{sim['perturbation']:g} (m, rad, rad/s); deviation "
-                      f"{sim['deviation']}.", "",
+            lines += [f"Start: {sim['start']}, of size {sim['perturbation']:g} in the "
+                      f"plant's (m, m/s, rad, rad/s); deviation: {sim['deviation']}.", "",
                       "| delay | / margin | predicted radius | predicted rate (1/s) | "
                       "simulation | observed rate (1/s) | agrees |", "|---|---|---|---|---|---|---|"]
             for r in sim["runs"]:

@@ -9,6 +9,7 @@ CoaxialHelicopter of Chapter 6.
 import dataclasses
 import math
 import typing
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +70,7 @@ IDS = [c.name for c in CASES]
 
 
 def _rng(case, salt=0):
-    return np.random.default_rng(abs(hash((case.name, salt))) % 2**32)
+    return np.random.default_rng([zlib.crc32(case.name.encode()), salt])
 
 
 def _vehicle(case, rng, spin=False):
@@ -77,7 +78,7 @@ def _vehicle(case, rng, spin=False):
     unless ``spin``."""
     R = so3_exp(rng.normal(size=3))
     v = CRUISE * (R @ -E3) if case.cruising else rng.normal(size=3) * 0.5
-    Omega = rng.normal(size=3) if spin else np.zeros(3)
+    Omega = rng.normal(size=3) * 0.3 if spin else np.zeros(3)
     return VehicleSignals(rng.normal(size=3), v, R, Omega)
 
 
@@ -144,9 +145,9 @@ def test_c_infeasible_u_d_is_clipped_and_reported(case, u_bad):
     assert set(np.unique(clipped)) <= {0.0, 1.0}
     assert np.any(clipped), f"{case.name}: u_d = {u_bad} was not reported clipped"
     assert np.all(np.isfinite(cmd))
-    # The commands are within the limits: the physical layer clips nothing more
-    # (applying them twice through the same clipping changes nothing).
+    # What the actuator then applies is finite and is not u_d (which cannot be met).
     u, _ = _applied(model, cmd, s, veh)
+    assert np.all(np.isfinite(u))
     assert not np.allclose(u, u_bad, rtol=1e-3)
     if u_bad[0] < 0:
         assert u[0] >= -1e-12, "negative thrust realised"
@@ -158,7 +159,7 @@ def _seeded(case, model, rng):
     veh = _vehicle(case, rng, spin=True)
     s = model.equilibrium_state(u_d) * (1.0 + 0.005 * rng.uniform(-1, 1, len(model.state_names)))
     if case.zero_torque_equilibrium:
-        s = rng.uniform(-1, 1, 3)           # wheel momenta inside the limits
+        s = rng.uniform(-0.5, 0.5, 3)       # wheel momenta inside the limits
     cmd, clipped = model.allocate(u_d, s, veh)
     assert not np.any(clipped)
     trans = np.concatenate([veh.x, veh.v])
@@ -166,7 +167,7 @@ def _seeded(case, model, rng):
     return u_d, s, cmd, trans, rot
 
 
-def _eval(system, inputs, state, scalar):
+def _eval(system, inputs, state):
     """Outputs (and time derivatives) of ``system`` with its inputs fixed."""
     ctx = system.CreateDefaultContext()
     for i, v in enumerate(inputs):
@@ -193,12 +194,12 @@ def test_d_systems_convert_to_autodiff_with_the_same_values_and_exact_derivative
 
         def f(z):
             p = np.split(z, split)
-            return _eval(system, p[:-1], p[-1], float)
+            return _eval(system, p[:-1], p[-1])
 
         ad = system.ToAutoDiffXd()
         za = InitializeAutoDiff(z).reshape(-1)
         pa = np.split(za, split)
-        ya = _eval(ad, pa[:-1], pa[-1], AutoDiffXd)
+        ya = _eval(ad, pa[:-1], pa[-1])
         y = f(z)
         np.testing.assert_allclose(ExtractValue(ya).reshape(-1), y, rtol=1e-12, atol=1e-12)
         # Derivatives (through the limits' helper) against central differences.
@@ -208,6 +209,32 @@ def test_d_systems_convert_to_autodiff_with_the_same_values_and_exact_derivative
                                / (2 * h[k]) for k in range(len(z))])
         scale = np.maximum(1.0, np.abs(Jfd))
         assert np.max(np.abs(J - Jfd) / scale) < 1e-5, type(system).__name__
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_d_actuator_evaluates_symbolically_as_drake_builds_diagrams(case):
+    """Diagram building evaluates the Actuator on Expression (direct-feedthrough
+    analysis): its outputs and derivatives, at a point inside and one beyond the
+    limits, evaluate to the float ones (limits as symbolic min/max)."""
+    from pydrake.symbolic import Evaluate, MakeVectorVariable
+    model = case.make().check()
+    rng = _rng(case, 6)
+    u_d, s, cmd, trans, rot = _seeded(case, model, rng)
+    act = Actuator(model)
+    sym_act = act.ToSymbolic()
+    parts = [cmd, trans, rot]
+    vs = [MakeVectorVariable(len(p), f"p{i}") for i, p in enumerate(parts + [s])]
+    ex = [np.array([1.0 * x for x in v]) for v in vs]       # Variables -> Expressions
+    ys = _eval(sym_act, ex[:-1], ex[-1])
+    for scale in (1.0, 100.0):    # 100: every command beyond its limit, and the
+        # satellite's wheels full in the direction the commands push them
+        big = (-6.0 * np.sign(cmd[1:4]) if case.zero_torque_equilibrium else 12.0 * s)
+        vals = [cmd * scale, trans, rot, s if scale == 1.0 else big]
+        env = {v: x for vv, pp in zip(vs, vals) for v, x in zip(vv, pp)}
+        y = _eval(act, vals[:-1], vals[-1])
+        if case.zero_torque_equilibrium and scale > 1:
+            assert np.all(y[1:4] == 0.0)
+        np.testing.assert_allclose(Evaluate(ys, env).reshape(-1), y, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("case", [c for c in CASES if c.rotors], ids=[c.name for c in CASES
@@ -259,8 +286,6 @@ def test_yaml_round_trip_and_check_names_the_bad_field(case):
         except ValueError as e:
             assert f.name in str(e)
         else:
-            if case.name == "CoaxialHelicopter":
-                pytest.xfail(f"CoaxialHelicopter.check() accepts {f.name} = nan")
             raise AssertionError(f"{case.name}.check() accepted {f.name} = nan")
 
 

@@ -229,6 +229,8 @@ def test_one_block_vehicle_hovers_with_rotor_speeds_at_equilibrium():
 
 
 def test_chapter6_scenarios_load_and_differ_only_in_the_moving_mass_law():
+    """Same vehicle, gains and delay; only the moving-mass law (and the run length and
+    integrator: the unstable run is short) differ."""
     a, b = load_scenario(HIL), load_scenario(SELF)
     assert a.actuator.moving_mass_law == "printed"
     assert b.actuator.moving_mass_law == "self_consistent"
@@ -237,7 +239,7 @@ def test_chapter6_scenarios_load_and_differ_only_in_the_moving_mass_law():
     assert a.vehicle.mass == pytest.approx(2.0306 + 0.5)
     assert a.target_position == [-5.0, -5.0, -5.0]
     a.actuator.moving_mass_law = b.actuator.moving_mass_law
-    a.name, a.description = b.name, b.description
+    a.name, a.description, a.simulation = b.name, b.description, b.simulation
     from se3drake.scenario import dump_scenario
     assert dump_scenario(a) == dump_scenario(b)
 

@@ -285,8 +285,8 @@ def test_fast_attitude_stage_margin_and_simulation(vehicle_part):
     assert stable_run["predicted_stable"] and stable_run["observed"] == "decays"
     assert not unstable_run["predicted_stable"] and unstable_run["observed"] == "grows"
     assert chk["agrees"]
-    for r in chk["runs"]:
-        assert r["observed_rate_per_s"] == pytest.approx(r["predicted_rate_per_s"], abs=0.3)
+    for r in chk["runs"]:      # started along the dominant mode of the one-period map
+        assert r["observed_rate_per_s"] == pytest.approx(r["predicted_rate_per_s"], abs=0.05)
 
 
 def test_gain_scaling_moves_the_margin_the_physical_way():
@@ -347,6 +347,42 @@ def test_actuator_states_are_euclidean_and_add_their_lag(vehicle_part):
     d0 = dm.max_stable_delay(vehicle_part)["max_stable_delay_s"]
     d1 = dm.max_stable_delay(p)["max_stable_delay_s"]
     assert 0.6 * 0.004 < d0 - d1 < 1.2 * 0.004
+
+
+def test_filter_loop_with_a_hold_keeps_the_margin(vehicle_part):
+    """With the complementary filter in the loop (R_hat on SO(3) reduced too) the
+    estimation error is autonomous (stability.py's derivation), so the hold on the
+    torques sees the same loop: the same margin, plus the filter's poles."""
+    from se3drake.scenario import load_scenario
+    sc = load_scenario(ROOT / "diagrams/thesis/fig5_7_filter_upright.yaml")
+    sc.sample_and_hold = SampleAndHold(0.005, 0.01, ["u2", "u3", "u4"])
+    p = dm.open_loop(sc)
+    assert p.info["embedding_dimension"] == 30 and p.A.shape == (18, 18)
+    assert p.A_n.shape == (12, 12) and p.info["input_normal_leak"] < 1e-12
+    d0 = dm.max_stable_delay(vehicle_part)["max_stable_delay_s"]
+    assert dm.max_stable_delay(p)["max_stable_delay_s"] == pytest.approx(d0, abs=1e-6)
+
+
+COAXIAL = [ROOT / "diagrams/thesis" / f"{n}.yaml" for n in
+           ("fig6_3_coaxial_hil", "fig6_3_coaxial_self_consistent")]
+
+
+@pytest.mark.skipif(not all(p.exists() for p in COAXIAL), reason="Chapter 6 scenarios absent")
+def test_chapter6_coaxial_helicopter_at_the_thesis_delay():
+    """Euler plant (no normal directions), rotor and moving-mass servo states, the
+    hold on rx, ry (h = 30 ms, d = 0.2 s): the printed moving-mass law (a fifth of the
+    commanded torque) is stable at 0.2 s, the self-consistent one is not."""
+    from se3drake.scenario import load_scenario
+    hil, sc_ = (load_scenario(p) for p in COAXIAL)
+    a = dm.open_loop(hil)
+    n_act = len(hil.actuator.state_names)
+    assert a.A_n.size == 0 and a.A.shape == (12 + n_act, 12 + n_act)
+    assert a.channels == ["rx", "ry"] and a.info["hover_hold_mismatch"] < 1e-12
+    assert a.radius(0.2) < 1.0
+    assert dm.max_stable_delay(a)["max_stable_delay_s"] > 0.2
+    b = dm.open_loop(sc_)
+    assert b.radius(0.2) > 1.0
+    assert dm.max_stable_delay(b)["max_stable_delay_s"] < 0.2
 
 
 def test_report_and_cli(tmp_path):

@@ -106,3 +106,83 @@ def test_committed_stability_reports_are_current(path):
     b = np.array(sorted(new["eigenvalues"], key=key))
     assert a.shape == b.shape and np.max(np.abs(a - b)) < 1e-6
     assert len(old["spurious_eigenvalues"]) == len(new["spurious_eigenvalues"])
+
+
+# ----------------------------------------------------------------------------------------
+# Loops with the complementary filter (4.9)
+# ----------------------------------------------------------------------------------------
+
+FILTER = [ROOT / "diagrams" / "thesis" / f"{n}.yaml" for n in (
+    "fig5_7_filter_upright", "fig5_10_filter_upside_down")]
+
+
+@pytest.mark.parametrize("path", FILTER, ids=lambda p: p.stem)
+def test_filter_loops_are_analysed_on_the_manifold(path):
+    """R_hat (9) and b_hat (3) join the state: 30 numbers, 18 tangent directions, 12
+    spurious normal ones (6 of R, 6 of R_hat, both at -k_manifold = -10); the
+    equilibrium has R_hat = Rbar and b_hat = the gyro bias."""
+    sc = load_scenario(path)
+    r = linearize_scenario(sc)
+    assert r["verdict"] == "asymptotically stable" and r["stable"]
+    assert r["embedding_dimension"] == 30 and r["tangent_dimension"] == 18
+    assert len(r["eigenvalues"]) == 18
+    assert np.allclose(r["spurious_eigenvalues"], [[-10.0, 0.0]] * 12)
+    assert r["tangent_invariance_residual"] < 1e-9
+    eq = r["equilibrium"]
+    assert np.allclose(eq["attitude_estimate"], eq["rotation_matrix"])
+    assert np.allclose(eq["bias_estimate"], sc.sensors.gyro_bias)
+    # design check: translational (s+1)^2 and filter (s+1)^2 per axis give -1 twelve
+    # times in Jordan chains, computed only to ~eps^(1/4); the sum (trace) is exact.
+    lam = np.array([complex(*z) for z in r["eigenvalues"]])
+    pred = np.array([complex(*z) for z in r["predicted_eigenvalues"]])
+    assert len(pred) == 18 and r["prediction_max_deviation"] < 1e-3
+    assert abs(lam.sum() - pred.sum()) < 1e-8
+    assert np.sum(np.abs(lam + 1.0) < 1e-3) == 12
+    assert "attitude_estimate" in {g for m in r["modes"] for g in m["share"]}
+
+
+@pytest.mark.parametrize("form", ["direct", "passive"])
+def test_filter_error_poles_are_s2_kP_s_kI(form):
+    """With distinct gains the filter's own poles stand apart: roots of
+    s^2 + k_P s + k_I, three times each, both forms (the passive form's extra term
+    is second order at Omega = 0)."""
+    sc = load_scenario(FILTER[0])
+    sc.estimator.kP, sc.estimator.kI, sc.estimator.form = 3.0, 0.7, form
+    r = linearize_scenario(sc)
+    assert r["prediction_max_deviation"] < 1e-6
+    lam = np.array([complex(*z) for z in r["eigenvalues"]])
+    for s in np.roots([1.0, 3.0, 0.7]):
+        assert np.sum(np.abs(lam - s) < 1e-6) == 3
+    assert r["filter_error_poles"] == pytest.approx(
+        [[z.real, z.imag] for z in np.roots([1.0, 3.0, 0.7])])
+    # the bias estimate's direction is a genuine (tangent) state: 3 more modes than
+    # the attitude estimate alone would give
+    shares = [m["share"]["bias_estimate"] for m in r["modes"]]
+    assert sum(x > 0.01 for x in shares) >= 3
+
+
+def test_noise_is_removed_and_biased_raw_measurements_are_refused():
+    from se3drake.stability import linearizable
+    sc = load_scenario(ROOT / "diagrams/thesis/fig5_3_rotation_upright_disturbed.yaml")
+    why = linearizable(sc)
+    assert why is not None and "MeasuredState" in why and "not an equilibrium" in why
+    with pytest.raises(ValueError, match="not analysed"):
+        linearize_scenario(sc)
+    # zero bias: the raw measurements are exact once the noise is removed
+    sc.sensors.gyro_bias = [0.0, 0.0, 0.0]
+    r = linearize_scenario(sc)
+    assert r["stable"] and r["embedding_dimension"] == 18
+    assert any("disturbance" in x for x in r["removed_for_analysis"])
+    assert any("sensor noise" in x for x in r["removed_for_analysis"])
+    ref = linearize_scenario(load_scenario(ROOT / "diagrams/thesis/fig5_1_rotation_upright.yaml"))
+    a = np.array(sorted(map(tuple, r["eigenvalues"])))
+    b = np.array(sorted(map(tuple, ref["eigenvalues"])))
+    assert np.max(np.abs(a - b)) < 1e-6            # TRIAD of exact directions is R
+
+
+def test_sampled_data_loops_are_sent_to_delay_margin():
+    from se3drake.sample_and_hold import SampleAndHold
+    from se3drake.stability import linearizable
+    sc = load_scenario(THESIS[1])
+    sc.sample_and_hold = SampleAndHold(0.005, 0.01, ["u2"])
+    assert "delay-margin" in linearizable(sc)

@@ -198,6 +198,16 @@ class CoaxialHelicopter:
         u = np.array([u1, u1 * mu * ry, -u1 * mu * rx, command[3] - command[2]])
         z = 0.0 * u1
         torque = np.array([z, z, z])
+        if self.rotor_gyroscopic or self.reaction_force:
+            # Drake's DiagramBuilder.Build() probes the outputs with NaN inputs once.
+            with np.errstate(invalid="ignore"):
+                return u, np.array([z, z, z]), self._full_model_torque(command, state,
+                                                                       vehicle, rx, ry, mu, z)
+        return u, np.array([z, z, z]), torque
+
+    def _full_model_torque(self, command, state, vehicle, rx, ry, mu, z):
+        wt, wb = state[0], state[1]
+        torque = np.array([z, z, z])
         if self.rotor_gyroscopic:
             h = np.array([z, z, self.rotor_inertia * (wt - wb)])
             torque = torque - cross(vehicle.Omega, h)
@@ -206,7 +216,7 @@ class CoaxialHelicopter:
             F = np.array([-self.moving_mass * a[0], -self.moving_mass * a[1], z])
             lever = np.array([(1.0 - mu) * rx, (1.0 - mu) * ry, z + self.mass_plane_offset])
             torque = torque + cross(lever, F)
-        return u, np.array([z, z, z]), torque
+        return torque
 
     # -- controller side (Section 6.1) ----------------------------------------------
     def allocate(self, u_d, state, vehicle):

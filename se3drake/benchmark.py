@@ -981,3 +981,79 @@ OPTIMISATIONS: List[str] = [
     "`build_position_loop`: `translational_state` from a C++ Demultiplexer on the plant's "
     "`state` port (one Python callback fewer per evaluation; the plant keeps its port).",
 ]
+
+
+def path_following_cost(quick=False) -> dict:
+    """Cost of one evaluation of the path-following law of Chapter 3 (us) and of its
+    one-time construction (ms), for the circle of Table 3.1 and an ellipse.
+
+    At the initial state of Section 3.3 (off Gamma*) it times, best-of-N round-robin
+    (:func:`_best_us_interleaved`): ``PathFollowingLaw.control`` (checks, Lie
+    derivatives, D^-1), ``PathFollowingLaw.evaluate`` (the outputs and their Lie
+    derivatives xi, b, D alone), ``control`` on AutoDiffXd with 14 derivatives (the
+    Jacobian that Linearize uses) and the ``control`` output of the controller
+    converted with ``ToAutoDiffXd()`` (the same plus the framework); and the
+    construction of the PathSpec (symbolic trace, code generation, projection of the
+    sample points of C), of the PathFollowingLaw, and the ``ToAutoDiffXd()`` copy.
+    Returns ``{"circle": {...}, "ellipse": {...}, "markdown": str}``.
+    """
+    from pydrake.autodiffutils import InitializeAutoDiff
+    from .path_following import PathFollowingController, PathFollowingLaw
+    from .paths import ellipse, horizontal_circle
+    mt, reps = (0.01, 3) if quick else (0.05, 9)
+    builds = 1 if quick else 3
+    J = np.diag([1.2416] * 3)
+    cases = (("circle", "Table 3.1 circle r = 10 m, alpha = 3 m/s, yaw 0",
+              lambda: horizontal_circle(radius=10.0, height=20.0, speed=3.0, yaw=0.0),
+              [0.0, 10.0, 20.0]),
+             ("ellipse", "ellipse a = 12 m, b = 8 m, alpha = 2 m/s, yaw 0.3 rad",
+              lambda: ellipse(a=12.0, b=8.0, height=20.0, speed=2.0, yaw=0.3),
+              [0.0, 8.0, 20.0]))
+    out = {}
+    for key, label, make, x0 in cases:
+        t_path = t_law = t_conv = float("inf")
+        for _ in range(builds):
+            t0 = time.perf_counter()
+            path = make()
+            t1 = time.perf_counter()
+            law = PathFollowingLaw(path, mass=2.0, inertia=J, gravity=9.81)
+            t2 = time.perf_counter()
+            ad_sys = PathFollowingController(law).ToAutoDiffXd()
+            t3 = time.perf_counter()
+            t_path, t_law, t_conv = min(t_path, t1 - t0), min(t_law, t2 - t1), min(t_conv, t3 - t2)
+        chi = np.concatenate([x0, [-1.0, 0.0, 0.0], [np.pi / 8, np.pi / 8, np.pi / 2],
+                              [0.0, 0.0, 0.0], [2.0 * 9.81, 0.0]])
+        chi_ad = InitializeAutoDiff(chi).reshape(-1)
+        ctx = ad_sys.CreateDefaultContext()
+        ad_sys.get_input_port().FixValue(ctx, chi_ad[0:12])
+        port = ad_sys.GetOutputPort("control")
+
+        def ad_system_eval():
+            ctx.SetContinuousState(chi_ad[12:14])     # invalidates the cached control
+            return port.Eval(ctx)
+        fns = [lambda: law.control(chi), lambda: law.evaluate(chi),
+               lambda: law.control(chi_ad), ad_system_eval]
+        us = _best_us_interleaved(fns, mt, reps)
+        out[key] = dict(label=label, control_us=us[0], evaluate_us=us[1],
+                        autodiff_control_us=us[2], autodiff_system_us=us[3],
+                        construct_path_ms=1e3 * t_path, construct_law_ms=1e3 * t_law,
+                        to_autodiff_ms=1e3 * t_conv)
+    L = [f"Path following (Chapter 3): cost of one evaluation at the initial state of "
+         f"Section 3.3 (best of {reps} round-robin repeats, load average {_loadavg()}; "
+         "the machine may be shared, so timings are noisy).", "",
+         "| path | `control` (us) | `evaluate`: xi, b, D (us) | `control` on AutoDiffXd, "
+         "14 derivatives (us) | AutoDiffXd controller `control` port (us) | build PathSpec "
+         "(ms) | build PathFollowingLaw (ms) | `ToAutoDiffXd()` (ms) |",
+         "|---|---|---|---|---|---|---|---|"]
+    for key in ("circle", "ellipse"):
+        r = out[key]
+        L.append(f"| {r['label']} | {r['control_us']:.0f} | {r['evaluate_us']:.0f} | "
+                 f"{r['autodiff_control_us']:.0f} | {r['autodiff_system_us']:.0f} | "
+                 f"{r['construct_path_ms']:.1f} | {r['construct_law_ms']:.1f} | "
+                 f"{r['to_autodiff_ms']:.1f} |")
+    L += ["", "`control` - `evaluate` is the singularity checks, cond(D) and the 4x4 solve; "
+          "the Lie derivatives are the Taylor-mode evaluation of the outputs along the "
+          "position jet (exact).  The controller computes ubar once per context (a cache "
+          "entry shared by its `control` output and its time derivatives).", ""]
+    out["markdown"] = "\n".join(L)
+    return out

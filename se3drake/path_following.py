@@ -22,8 +22,18 @@ compiled by :func:`paths.compile_expressions`) in truncated Taylor arithmetic
 (:class:`Taylor`).  Why not a symbolic Lie-derivative chain over the 14 states:
 measured here, for the circle of Table 3.1 the string of L_f^2 h3 is 1.2e5
 characters and L_f^3 h3 4.8e6 (the sqrt in mu swells at each Jacobian), and
-differentiating it did not finish in 10 minutes; the Taylor evaluation costs a few
-hundred microseconds.
+differentiating it did not finish in 10 minutes; the Taylor evaluation costs about
+150 microseconds.
+
+Scalar types.  The law is straight-line arithmetic in the state (the Taylor
+recursions, the compiled gradients, numpy functions on object scalars), so it runs
+unchanged on ``AutoDiffXd`` and on ``pydrake.symbolic.Expression``;
+:class:`PathFollowingController_` converts with ``ToAutoDiffXd()`` (exact
+derivatives, so ``Linearize`` works) and ``ToSymbolic()``.  Only the solve and the
+checks depend on the type: floats use ``np.linalg.solve``; AutoDiffXd checks the
+values (zeta, cos phi, cos theta, cond D: the same SingularConfigurationError) and
+eliminates with the pivots chosen on the values (:func:`solve_generic`);
+Expression has no values to check and uses Cramer's rule (:func:`solve_cramer`).
 
 Decoupling matrix (derived here; Lemma 3.2.1's transcript is garbled)::
 
@@ -84,7 +94,8 @@ def state_array(chi):
 
 
 def scalar_kind(a):
-    """"float", "autodiff" or "symbolic" (of the first non-float entry of an array)."""
+    """The scalar kind of an array: "float", "autodiff" or "symbolic" (its first
+    non-float entry decides)."""
     a = np.asarray(a)
     if a.dtype != object:
         return "float"
@@ -239,7 +250,12 @@ class Taylor:
                 out = out * self
             return out
         a = self.c
-        y = [a[0] ** p]
+        if isinstance(a[0], sym.Expression):
+            # pydrake simplifies pow(x * x, 0.5) to x (wrong for x < 0): go through
+            # sqrt, or exp(p log a0) (a0 > 0 is required for a non-integer p anyway).
+            y = [sym.sqrt(a[0]) if p == 0.5 else sym.exp(p * sym.log(a[0]))]
+        else:
+            y = [a[0] ** p]
         for k in range(1, len(a)):
             y.append(sum((p * j - (k - j)) * a[j] * y[k - j] for j in range(1, k + 1))
                      / (k * a[0]))
@@ -348,7 +364,8 @@ def _taylor_value(v, n):
 
 
 class PathFollowingLaw:
-    """The feedback (3.7)-(3.8) for a :class:`PathSpec` (mathematics only; floats).
+    """The feedback (3.7)-(3.8) for a :class:`PathSpec` (mathematics only; any scalar
+    type: float arrays, or object arrays of AutoDiffXd / Expression).
 
     The Lie derivatives are the time derivatives along f of the outputs, computed
     exactly: the position jet (x, v, a, j, snap) follows in closed form from the

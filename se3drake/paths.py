@@ -151,9 +151,13 @@ def _atan2(y, x):
 
 
 def _abs(u):
-    # sqrt(u^2), not np.abs: pydrake.symbolic differentiates abs into an if-then-else,
-    # which the code generator does not compile; equal to |u| (smooth except at 0).
-    return np.sqrt(u * u)
+    # numpy's abs on numbers, AutoDiffXd and Taylor series.  When PathSpec traces the
+    # profile symbolically, |u| = exp(log(u^2)/2): pydrake.symbolic differentiates
+    # abs (and sqrt(u^2), which it simplifies to abs) into an if-then-else, which
+    # compile_expressions does not compile; this form has the derivative u'/u |u|.
+    if isinstance(u, (sym.Expression, sym.Variable)):
+        return sym.exp(0.5 * sym.log(u * u))
+    return np.abs(u)
 
 
 #: The functions a profile expression may call, and their number of arguments.
@@ -176,8 +180,9 @@ def expression_profile(text, key="expression"):
     the names ``x1 x2 x3`` (the position) and ``pi``, binary ``+ - * / **``, unary
     ``-`` (and ``+``), calls of ``sin cos tan exp sqrt atan2 tanh abs`` (numpy
     functions, so the profile works on floats, AutoDiffXd, Expression and the
-    controller's Taylor series; ``abs(u)`` is evaluated as ``sqrt(u*u)`` so that
-    pydrake.symbolic can differentiate it).  Anything else raises
+    controller's Taylor series; in the symbolic trace of :class:`PathSpec`,
+    ``abs(u)`` is written ``exp(log(u*u)/2)`` so that pydrake.symbolic's Jacobian
+    has no if-then-else; it is not differentiable where u = 0).  Anything else raises
     :class:`ProfileExpressionError` naming ``key`` and the offending token.
     """
     if not isinstance(text, str):
@@ -358,7 +363,15 @@ class PathSpec:
                     f"are linearly dependent at x = {x.tolist()} on C (s = {s:.4g}, "
                     f"|dh1 x dh2|/(|dh1||dh2|) = {ratio:.3g} <= {tol:g}); zero must be a "
                     "regular value of (h1, h2) (Definition 3.1.1)")
-            if abs(self.evaluate(x)["alpha"]) == 0.0:
+            try:
+                alpha = self.evaluate(x)["alpha"]
+            except (ValueError, ZeroDivisionError, OverflowError) as e:
+                raise ValueError(
+                    f"PathSpec {self.name}: h1, h2, alpha, beta or their derivatives cannot "
+                    f"be evaluated at x = {x.tolist()} on C ({type(e).__name__}: {e}); a "
+                    "profile must be smooth on C (e.g. abs(u) is not differentiable where "
+                    "u = 0)") from e
+            if abs(alpha) == 0.0:
                 raise ValueError(f"PathSpec {self.name}: alpha vanishes at x = {x.tolist()} on C")
             pts.append(x)
         return np.array(pts)

@@ -311,8 +311,8 @@ def _controller_eval(system, chi):
 def _expression_path():
     """An ellipse whose speed and yaw profiles use every function of the YAML grammar."""
     return ellipse(speed="2 + 0.5*sin(atan2(x2, x1)) + 0.1*tanh(x1/5)",
-                   yaw="0.2*cos(x1/12) + abs(x2)/40 - sqrt(1 + x1**2/100) + tan(0.1*x2/8) "
-                       "+ exp(-x1/50)")
+                   yaw="0.2*cos(x1/12) + abs(x2 - 20)/40 - sqrt(1 + x1**2/100) "
+                       "+ tan(0.1*x2/8) + exp(-x1/50)")
 
 
 def test_taylor_elementary_functions_are_exact():
@@ -334,10 +334,11 @@ def test_taylor_elementary_functions_are_exact():
              "quotient": ((u * w - 1.0) / (2.0 - u), (u_s * w_s - 1.0) / (2.0 - u_s))}
     for name, (tay, ex) in cases.items():
         d = ex
-        for k in range(5):
+        for k in range(5):           # (no 5th derivative: its expression tree explodes)
+            if k:
+                d = d.Differentiate(tv)
             ref = d.Evaluate({tv: 0.0})
             assert np.isclose(tay.derivative(k), ref, rtol=1e-11, atol=1e-11), (name, k)
-            d = d.Differentiate(tv)
     # AutoDiffXd coefficients carry d/dp of every Taylor coefficient (p = u(0))
     from pydrake.autodiffutils import AutoDiffXd
     ua = Taylor([AutoDiffXd(0.3, [1.0])] + cu[1:])
@@ -526,6 +527,12 @@ def test_yaml_expression_profiles_give_the_python_callables_control(tmp_path):
     assert not np.allclose(plain.control(chi), u)
     # Remark 3.2.1 bound with alpha up to 3.5 m/s on r = 10 m
     assert acceleration_bound(law.path)["K1"] == pytest.approx(3.5, rel=1e-3)
+    # and the scenario runs: the logged speed error is mu . v - alpha(x) of the expression
+    res = run_path_scenario(sc, duration=0.5)
+    x, v = res.state[-1, 0:3], res.state[-1, 3:6]
+    mu = np.array([x[1], -x[0], 0.0]) / np.hypot(x[0], x[1])
+    assert res.h[-1, 2] == pytest.approx(mu @ v - (3 + 0.5 * np.sin(np.arctan2(x[1], x[0]))),
+                                         abs=1e-9)
 
 
 def test_yaml_expression_profiles_reject_unsafe_or_unknown_tokens(tmp_path):

@@ -4,6 +4,9 @@
 # zeta_dot = 0, x = (0, 10, 20), v = (-1, 0, 0), (phi, theta, psi) = (pi/8, pi/8, pi/2).
 # The thesis gives no gains; ours are the closed-loop poles below (1/s), per output chain.
 # alpha = 15 VIOLATES Remark 3.2.1 (alpha^2 / r = 22.5 >= g): the CLI warns; it converges anyway.
+# The path block also takes expression profiles of x (numbers, x1 x2 x3, pi, + - * / **,
+# sin cos tan exp sqrt atan2 tanh abs) in place of speed / yaw, e.g.
+#   alpha_expr: "3 + 0.5*sin(atan2(x2, x1))"   beta_expr: "0.3*cos(atan2(x2, x1))"
 # Run: se3drake simulate diagrams/thesis/fig3_5_path_circle_alpha15.yaml --out out/fig3_5
 name: fig3_5_path_circle_alpha15
 description: "Thesis Figure 3.5: circle r = 10 m at x3 = 20 m, speed alpha = 15 m/s, yaw 0."

@@ -771,6 +771,9 @@ def main(out="analysis/benchmarks.md", quick=False) -> int:
     L.append("")
 
     L.extend(montecarlo_throughput(quick))
+    L.extend(["## Path following (Chapter 3): cost of the exact Lie derivatives", "",
+              path_following_cost(quick)["markdown"], ""])
+    L.extend(coaxial_integrators(quick))
     L.extend(_before_after(results, duration))
     L.extend(_findings(results, pure, costs))
     L.append(f"Benchmark wall time {time.perf_counter() - t_start:.0f} s; load average at "
@@ -1057,3 +1060,28 @@ def path_following_cost(quick=False) -> dict:
           "entry shared by its `control` output and its time derivatives).", ""]
     out["markdown"] = "\n".join(L)
     return out
+
+
+def coaxial_integrators(quick=False):
+    """Markdown: wall time per simulated second of the Chapter 6 loop (stiff rotor speed
+    loop, sample-and-hold events every 0.03 s) with runge_kutta3 and radau3."""
+    from .scenario import load_scenario
+    from .simulate import run
+    T = 1.0 if quick else 5.0
+    rows = []
+    for integ in ("runge_kutta3", "radau3"):
+        sc = load_scenario(scenario_file("fig6_3_coaxial_hil"))
+        sc.simulation.integrator = integ
+        res = run(sc, duration=T, progress=False)
+        rows.append((integ, res.wall_time_s, res.steps, res.x[-1].copy()))
+    L = ["## Chapter 6 loop: explicit against implicit integration", "",
+         f"`diagrams/thesis/fig6_3_coaxial_hil.yaml`, first {T:g} s, accuracy 1e-4 (the "
+         "file's). The rotor speed loop is stiff (pole near -4250 1/s).", "",
+         "| integrator | wall (s) | steps | wall per simulated s | ratio to runge_kutta3 |",
+         "|---|---|---|---|---|"]
+    base = rows[0][1]
+    for integ, wall, steps, _ in rows:
+        L.append(f"| {integ} | {wall:.2f} | {steps} | {wall / T:.2f} | {wall / base:.2f} |")
+    dx = float(np.linalg.norm(rows[0][3] - rows[1][3]))
+    L += ["", f"Position difference between the two at t = {T:g} s: {dx:.2e} m.", ""]
+    return L

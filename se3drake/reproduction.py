@@ -422,6 +422,33 @@ def _period(t, y, t0=10.0):
     return float(np.mean(np.diff(t[up])))
 
 
+def _chapter6_margins():
+    """Markdown: the largest stable moving-mass delay for both laws, with and without
+    the moving mass's reaction force (se3drake.delay_margin, sampled-data linearisation)."""
+    from .delay_margin import max_stable_delay
+    rows = []
+    for law in ("printed", "self_consistent"):
+        cells = []
+        for rf, zm in ((True, None), (True, 0.0), (False, None)):
+            sc = load_scenario(_scenario_path(CHAPTER6[0]))
+            sc.actuator.moving_mass_law, sc.actuator.reaction_force = law, rf
+            if zm is not None:
+                sc.actuator.mass_plane_offset = zm
+            cells.append(1e3 * max_stable_delay(sc)["max_stable_delay_s"])
+        rows.append(f"| {law} | {cells[0]:.1f} | {cells[1]:.1f} | {cells[2]:.1f} |")
+    return ["Largest stable moving-mass delay (ms; h = 30 ms; the thesis's d = 200 ms), "
+            "from the sampled-data linearisation of `se3drake delay-margin` (the "
+            "scenario with the law and the reaction force switched):", "",
+            "| moving-mass law | full model (reaction force on, z_m = 0.05 m) | "
+            "reaction force on, z_m = 0 | reaction force off |",
+            "|---|---|---|---|"] + rows + [
+            "", "The self-consistent law is unstable at 200 ms in every variant. Its margin "
+            "with the reaction force depends on the height z_m of the moving mass's plane "
+            "below the centre of mass, which the thesis does not give (0.05 m is our choice): "
+            "the reaction torque m r'' z_m grows with the five-times-larger displacements.",
+            ""]
+
+
 def chapter6(figures_dir=None, stream=sys.stderr):
     """Section 6.3's hardware-in-the-loop run against ours: markdown lines."""
     meas = {}
@@ -493,6 +520,7 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         f"about 1 s and the vehicle tumbles (max error {c['max_position_error_m']:.0f} m within "
         f"{c['duration_s']:g} s) | the printed law is the reading that reproduces the "
         f"thesis's stable flight | {cc} |", "",
+    ] + _chapter6_margins() + [
         f"Wall time: {h['wall_time_s']:.1f} s ({h['steps']} steps) for the 60 s printed-law "
         f"run (radau3), {c['wall_time_s']:.1f} s ({c['steps']} steps) for the "
         f"{c['duration_s']:g} s self-consistent run (runge_kutta3). The rotor speed loop "

@@ -610,12 +610,15 @@ def gain_curve(scenario, path, factors, max_delay=None):
         row = {"scale": float(f), "field": canon}
         try:
             sc = scaled_scenario(scenario, canon, f)
-            m = max_stable_delay(sc, max_delay=max_delay)
+            part = open_loop(sc)
+            spec = sc.sample_and_hold
+            m = max_stable_delay(part, max_delay=(
+                default_max_delay(spec.period, spec.delay) if max_delay is None
+                else max_delay))
             row.update(max_stable_delay_s=m["max_stable_delay_s"],
                        bounded_by_scan_limit=m["bounded_by_scan_limit"],
                        restabilises=m["restabilises"],
-                       spectral_radius_at_scenario_delay=open_loop(sc).radius(
-                           sc.sample_and_hold.delay))
+                       spectral_radius_at_scenario_delay=part.radius(spec.delay))
         except (ValueError, ScenarioError) as e:
             row.update(max_stable_delay_s=None, error=str(e))
         out.append(row)

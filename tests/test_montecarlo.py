@@ -218,3 +218,21 @@ def test_cli_montecarlo(tmp_path, capsys):
     assert len(list((out / "failures").glob("*.yaml"))) == len(data["failures"])
     assert cli_main(["montecarlo", str(ROTATION), "--samples", "2",
                      "--compare-unwinding", "--out", str(out)]) == 2
+
+
+def test_dask_local_cluster_gives_the_same_results():
+    """The cluster path of issue 6: Dask's Client.get_executor() (a
+    concurrent.futures.Executor) on a local cluster of 2 processes gives the serial
+    run's numbers bit for bit.  Needs the optional extra ``pip install -e '.[cluster]'``."""
+    distributed = pytest.importorskip("distributed")
+    sc = load_scenario(QUATERNION)
+    a = mc.run_montecarlo(sc, 4, seed=5, workers=1, duration=1.0, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        d = mc.run_montecarlo(sc, 4, seed=5, executor=client.get_executor(), workers=2,
+                              duration=1.0, progress=False)
+    assert [r["index"] for r in d["results"]] == list(range(4))
+    for ra, rd in zip(a["results"], d["results"]):
+        for k in KEYS:
+            assert ra[k] == rd[k], (ra["index"], k)

@@ -153,8 +153,8 @@ def test_filter_error_poles_are_s2_kP_s_kI(form):
     lam = np.array([complex(*z) for z in r["eigenvalues"]])
     for s in np.roots([1.0, 3.0, 0.7]):
         assert np.sum(np.abs(lam - s) < 1e-6) == 3
-    assert r["filter_error_poles"] == pytest.approx(
-        [[z.real, z.imag] for z in np.roots([1.0, 3.0, 0.7])])
+    assert np.allclose(r["filter_error_poles"],
+                       [[z.real, z.imag] for z in np.roots([1.0, 3.0, 0.7])])
     # the bias estimate's direction is a genuine (tangent) state: 3 more modes than
     # the attitude estimate alone would give
     shares = [m["share"]["bias_estimate"] for m in r["modes"]]

@@ -24,6 +24,12 @@ ROOT = Path(__file__).resolve().parent.parent
 ANALYSIS = ROOT / "analysis"
 
 
+def _verdict(r):
+    """The verdict, with the vehicle's own where the actuator states are neutral."""
+    v = r["verdict"]
+    return f"{v} (vehicle: {r['vehicle_verdict']})" if "vehicle_verdict" in r else v
+
+
 def shipped_diagrams():
     """Every position-loop scenario file under diagrams/ (sorted; path-following
     scenarios, which have a top-level ``path:`` key, are a different schema)."""
@@ -70,7 +76,7 @@ def stability_reports(out_dir=ANALYSIS, stream=sys.stderr):
         dev = r["prediction_max_deviation"]
         lines.append(
             f"| [`{p.relative_to(ROOT)}`](stability/{r['scenario']}/stability.md) | "
-            f"{r['verdict']} | {r['spectral_abscissa']:.4g} | "
+            f"{_verdict(r)} | {r['spectral_abscissa']:.4g} | "
             f"{'—' if tc is None else f'{tc:.3g}'} | {len(r['eigenvalues'])} | "
             f"{len(r['spurious_eigenvalues'])} | {'—' if dev is None else f'{dev:.1e}'} |")
     if skipped:

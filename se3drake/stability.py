@@ -393,6 +393,18 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
                        + (", and the complementary filter's error poles per axis "
                           "(s^2 + k_P s + k_I)" if has_filter else "")),
     }
+    neutral = [m for m in md if abs(m["eigenvalue"][0]) <= MARGINAL_TOL
+               and abs(m["eigenvalue"][1]) <= MARGINAL_TOL
+               and m["share"].get("actuator", 0.0) > 0.99]
+    rest = [m for m in md if m not in neutral]
+    if verdict == "marginal" and neutral and all(m["eigenvalue"][0] < -MARGINAL_TOL
+                                                 for m in rest):
+        out["vehicle_verdict"] = "asymptotically stable"
+        out["marginal_reason"] = (
+            f"{len(neutral)} zero eigenvalue(s) living only in the actuator states: a "
+            "continuum of equilibria (e.g. a satellite's reaction-wheel momenta, which no "
+            "loop controls: any constant momentum is an equilibrium); every mode of the "
+            "vehicle decays")
     if removed:
         out["removed_for_analysis"] = removed
     if has_filter:
@@ -411,7 +423,9 @@ def write_report(report, out_dir):
             else "a mode does not decay")
     lines = [f"# Stability of `{report['scenario']}` at hover", "",
              f"Verdict: **{report['verdict']}** (spectral abscissa "
-             f"{report['spectral_abscissa']:.4g} 1/s; {slow}).", "",
+             f"{report['spectral_abscissa']:.4g} 1/s; {slow})."
+             + (f" The vehicle: **{report['vehicle_verdict']}**; marginal because "
+                f"{report['marginal_reason']}." if "vehicle_verdict" in report else ""), "",
              f"Linearised by Drake (`Linearize`, AutoDiffXd) in the "
              f"{report['embedding_dimension']}-dimensional embedding, reduced to the "
              f"{report['tangent_dimension']}-dimensional tangent space of the state manifold "

@@ -92,6 +92,13 @@ def delay_margin_diagrams():
             if getattr(load_scenario(p), "sample_and_hold", None) is not None]
 
 
+#: gain-scale curves in the delay-margin reports (the command alone: `se3drake
+#: delay-margin FILE --scale-gains tracker.K3=0.25,0.5,1,2,4`): Section 6.3 says the
+#: 0.2 s delay forced small gains; the curve shows how much.
+SCALE_GAINS = {"fig6_3_coaxial_hil": ("tracker.K3", (0.25, 0.5, 1.0, 2.0, 4.0)),
+               "fig6_3_coaxial_self_consistent": ("tracker.K3", (0.25, 0.5, 1.0, 2.0))}
+
+
 def delay_margin_reports(out_dir=ANALYSIS, stream=sys.stderr, simulate=True):
     """``se3drake delay-margin`` for every shipped diagram with a sample-and-hold:
     ``analysis/delay_margin/<name>/`` and the summary ``analysis/delay_margin.md``."""
@@ -102,7 +109,8 @@ def delay_margin_reports(out_dir=ANALYSIS, stream=sys.stderr, simulate=True):
         sc = load_scenario(p)
         stream.write(f"report: delay-margin {p.relative_to(ROOT)}\n")
         try:
-            rep = delay_margin_report(sc, simulate=simulate)
+            rep = delay_margin_report(sc, scale_gains=SCALE_GAINS.get(sc.name),
+                                      simulate=simulate)
         except ValueError as e:
             rows.append((p, sc, None, str(e)))
             continue

@@ -379,7 +379,8 @@ def chapter3(figures_dir=None, stream=sys.stderr):
     return lines
 
 
-CHAPTER6 = ("fig6_3_coaxial_hil", "fig6_3_coaxial_self_consistent")
+CHAPTER6 = ("fig6_3_coaxial_hil", "fig6_3_coaxial_self_consistent",
+            "fig6_4_coaxial_hil_filter")
 
 
 def chapter6_measures(res, window=20.0):
@@ -464,9 +465,10 @@ def chapter6(figures_dir=None, stream=sys.stderr):
                               np.asarray(sc.target_position, float), title=name,
                               hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
             plot_actuators(d, res.t, sc.actuator, res.extra, res.R, res.Omega, title=name)
-    h, c = meas[CHAPTER6[0]], meas[CHAPTER6[1]]
+    h, c, f = (meas[n] for n in CHAPTER6)
     cmd = "`se3drake simulate diagrams/thesis/{}.yaml`"
-    hc, cc = cmd.format(CHAPTER6[0]), cmd.format(CHAPTER6[1])
+    hc, cc, fc = (cmd.format(n) for n in CHAPTER6)
+    xf = f["final_position_m"]
     x = h["final_position_m"]
     tmin, tmax = h["rotor_torque_range_Nm"]
 
@@ -520,10 +522,25 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         f"about 1 s and the vehicle tumbles (max error {c['max_position_error_m']:.0f} m within "
         f"{c['duration_s']:g} s) | the printed law is the reading that reproduces the "
         f"thesis's stable flight | {cc} |", "",
+        "| with the HIL run's sensing (printed law; noisy, biased gyro and attitude sensor "
+        "through the complementary filter; noise levels ours) | we measure | | command |",
+        "|---|---|---|---|",
+        f"| does the sustained oscillation (0.3 m in x3, 0.2 rad in roll) appear? | no: "
+        f"{f['x3_peak_to_peak_late_m']:.4f} m in x3 and "
+        f"{f['roll_peak_to_peak_late_rad']:.4f} rad in roll over the last 20 s | sensor noise "
+        "and gyro bias at these levels do not explain it; the estimation-error modes are "
+        "decoupled from the loop's at hover (separation), so the delay margin is unchanged "
+        "(`analysis/delay_margin.md`) | " + fc + " |",
+        f"| does a steady offset like x2 = -4.75 m appear? | final position ({xf[0]:.3f}, "
+        f"{xf[1]:.3f}, {xf[2]:.3f}) m | {yn(abs(xf[1] + 4.75) < 0.05)}: the filter removes the "
+        "gyro bias, so no persistent attitude bias is left to hold the vehicle off its target "
+        "| " + fc + " |", "",
     ] + _chapter6_margins() + [
         f"Wall time: {h['wall_time_s']:.1f} s ({h['steps']} steps) for the 60 s printed-law "
         f"run (radau3), {c['wall_time_s']:.1f} s ({c['steps']} steps) for the "
-        f"{c['duration_s']:g} s self-consistent run (runge_kutta3). The rotor speed loop "
+        f"{c['duration_s']:g} s self-consistent run (runge_kutta3), {f['wall_time_s']:.1f} s "
+        f"({f['steps']} steps) for the 60 s run with sensors and filter (runge_kutta3: noise "
+        "events every 10 ms). The rotor speed loop "
         "(pole near -(K5 + 2 b Omega)/J_rz = -4250 1/s with our constants) makes the loop "
         "stiff, which is why the stable run uses the implicit radau3.", ""]
     if figures_dir is not None:

@@ -4,7 +4,8 @@
 # Noise bounds and bias are ours (the thesis gives none): attitude 0.005 rad, gyro 0.01 rad/s, bias
 # (0.01, -0.01, 0.005) rad/s, held every 10 ms; filter k_P = 2, k_I = 1 (as in Figures 5.7-5.12).
 # runge_kutta3: with noise events every 10 ms the implicit radau3 re-factorises at every event and
-# is slower here. Measured: 60 s take about 180 s of wall time on this machine.
+# is slower here. Measured (se3drake reproduce): 60 s took 180 s of wall time on the 2-core
+# machine of 2026-12-12 and 788 s on the slower one of 2026-12-16.
 # Everything else as diagrams/thesis/fig6_3_coaxial_hil.yaml (the printed moving-mass law).
 # Run: se3drake simulate diagrams/thesis/fig6_4_coaxial_hil_filter.yaml --out out/fig6_4_coaxial_hil_filter
 name: fig6_4_coaxial_hil_filter

@@ -1,5 +1,7 @@
-"""The loop of Theorem 4.4.1 (filter (4.9) feeding the tracker) and the disturbed runs of
-Section 5.4, from the shipped scenario files; and the old scenarios unchanged."""
+"""The loop of Theorem 4.4.1 (filter (4.9) feeding the tracker), from the shipped scenario
+files; and the old scenarios unchanged.  The disturbed runs of Section 5.4 are in
+test_disturbed_loop.py (a file of their own, so that the test workers run them beside
+these)."""
 
 from pathlib import Path
 
@@ -20,16 +22,12 @@ THESIS = Path(__file__).resolve().parents[1] / "diagrams" / "thesis"
 #: test_scenarios.py / test_stability.py / report.py can take them; see the README).
 ESTIMATION = Path(__file__).resolve().parents[1] / "diagrams" / "thesis"
 FILTER = ["fig5_7_filter_upright", "fig5_10_filter_upside_down"]
-DISTURBED = ["fig5_3_rotation_upright_disturbed", "fig5_4_rotation_upside_down_disturbed"]
-#: The disturbed runs settle in this ball around the hover point (measured: max |x| over
-#: t in [15, 20] s is 0.25 m for both; 0.5 m leaves room for a different noise sequence).
-DISTURBED_RADIUS = 0.5
 
 
 @pytest.fixture(scope="module")
 def runs():
     return {n: run(load_scenario(ESTIMATION / f"{n}.yaml"), progress=False)
-            for n in FILTER + DISTURBED}
+            for n in FILTER}
 
 
 @pytest.mark.parametrize("name", FILTER)
@@ -53,25 +51,6 @@ def test_filter_loop_reaches_hover_and_bias_converges(runs, name):
     # R_hat stays on SO(3).
     err = np.abs(np.einsum("nji,njk->nik", R_hat, R_hat) - np.eye(3)).max()
     assert err < 1e-9
-
-
-@pytest.mark.parametrize("name", DISTURBED)
-def test_disturbed_loop_stays_near_hover(runs, name):
-    res = runs[name]
-    late = res.t >= 15.0
-    e = np.linalg.norm(res.x - np.asarray(res.scenario.target_position), axis=1)
-    assert e[late].max() < DISTURBED_RADIUS
-    assert e[0] == pytest.approx(np.sqrt(3.0))
-    # The noise acts: the attitude keeps oscillating (nonzero rates at the end) ...
-    w = np.linalg.norm(res.Omega[late], axis=1)
-    assert np.sqrt(np.mean(w ** 2)) > 0.5
-    # ... but stays bounded near the hover attitude (tilt below 45 degrees).
-    tilt = np.degrees(np.arccos(np.clip(res.R[late][:, 2, 2], -1, 1)))
-    assert tilt.max() < 45.0
-    # The raw measurements are fed back: no filter columns.
-    assert "b_hat" not in res.extra
-    cols, data = trajectory_table(res)
-    assert cols == list(CSV_COLUMNS) and "final_bias_error_radps" not in summarize(res)
 
 
 def test_filter_outputs_columns(runs):

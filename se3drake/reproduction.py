@@ -408,6 +408,10 @@ def chapter6_measures(res, window=20.0):
         "wall_time_s": float(res.wall_time_s),
         "steps": int(res.steps),
         "oscillation_period_s": _period(res.t, e["applied_command"][:, names.index("ry")]),
+        "horizontal_wander_late_m": float(np.abs(
+            res.x[late, :2] - np.asarray(res.scenario.target_position)[:2]).max()),
+        "final_bias_estimate_radps": [float(v) for v in e["b_hat"][-1]]
+        if "b_hat" in e else None,
     }
 
 
@@ -532,9 +536,13 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         "decoupled from the loop's at hover (separation), so the delay margin is unchanged "
         "(`analysis/delay_margin.md`) | " + fc + " |",
         f"| does a steady offset like x2 = -4.75 m appear? | final position ({xf[0]:.3f}, "
-        f"{xf[1]:.3f}, {xf[2]:.3f}) m | {yn(abs(xf[1] + 4.75) < 0.05)}: the filter removes the "
-        "gyro bias, so no persistent attitude bias is left to hold the vehicle off its target "
-        "| " + fc + " |", "",
+        f"{xf[1]:.3f}, {xf[2]:.3f}) m; x1 and x2 wander up to "
+        f"{f['horizontal_wander_late_m']:.3f} m from -5 m over the last 20 s | "
+        f"{yn(abs(xf[1] + 4.75) < 0.05)}: the noise makes the slow horizontal loop wander, "
+        "but no steady offset remains: the filter's bias estimate ends at ("
+        + ", ".join(f"{b:.4f}" for b in f["final_bias_estimate_radps"])
+        + ") rad/s against the true (0.01, -0.01, 0.005), so no constant attitude bias is "
+        "left to hold the vehicle off its target | " + fc + " |", "",
     ] + _chapter6_margins() + [
         f"Wall time: {h['wall_time_s']:.1f} s ({h['steps']} steps) for the 60 s printed-law "
         f"run (radau3), {c['wall_time_s']:.1f} s ({c['steps']} steps) for the "

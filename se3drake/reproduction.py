@@ -412,6 +412,8 @@ def chapter6_measures(res, window=20.0):
             res.x[late, :2] - np.asarray(res.scenario.target_position)[:2]).max()),
         "final_bias_estimate_radps": [float(v) for v in e["b_hat"][-1]]
         if "b_hat" in e else None,
+        "gyro_bias_radps": None if res.scenario.sensors is None
+        else [float(v) for v in res.scenario.sensors.gyro_bias],
     }
 
 
@@ -479,6 +481,11 @@ def chapter6(figures_dir=None, stream=sys.stderr):
     def yn(ok):
         return "yes" if ok else "no"
 
+    def oscillates(m):
+        """The thesis's sustained oscillation: 0.3 m p2p in x3, 0.2 rad in roll."""
+        return (abs(m["x3_peak_to_peak_late_m"] - 0.3) < 0.1
+                or abs(m["roll_peak_to_peak_late_rad"] - 0.2) < 0.07)
+
     lines = [
         "## Chapter 6: the coaxial helicopter (Section 6.3)", "",
         "Table 6.1 (body 2.0306 kg + moving mass 0.5 kg, full inertia), Table 6.2 (reference "
@@ -529,19 +536,22 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         "| with the HIL run's sensing (printed law; noisy, biased gyro and attitude sensor "
         "through the complementary filter; noise levels ours) | we measure | | command |",
         "|---|---|---|---|",
-        f"| does the sustained oscillation (0.3 m in x3, 0.2 rad in roll) appear? | no: "
-        f"{f['x3_peak_to_peak_late_m']:.4f} m in x3 and "
-        f"{f['roll_peak_to_peak_late_rad']:.4f} rad in roll over the last 20 s | sensor noise "
-        "and gyro bias at these levels do not explain it; the estimation-error modes are "
-        "decoupled from the loop's at hover (separation), so the delay margin is unchanged "
-        "(`analysis/delay_margin.md`) | " + fc + " |",
+        f"| does the sustained oscillation (0.3 m in x3, 0.2 rad in roll) appear? | "
+        f"{yn(oscillates(f))}: {f['x3_peak_to_peak_late_m']:.4f} m in x3 and "
+        f"{f['roll_peak_to_peak_late_rad']:.4f} rad in roll over the last 20 s | "
+        + ("" if oscillates(f) else
+           "sensor noise and gyro bias at these levels do not explain it; ")
+        + "the estimation-error modes are decoupled from the loop's at hover (separation), "
+        "so the delay margin is unchanged (`analysis/delay_margin.md`) | " + fc + " |",
         f"| does a steady offset like x2 = -4.75 m appear? | final position ({xf[0]:.3f}, "
         f"{xf[1]:.3f}, {xf[2]:.3f}) m; x1 and x2 wander up to "
         f"{f['horizontal_wander_late_m']:.3f} m from -5 m over the last 20 s | "
         f"{yn(abs(xf[1] + 4.75) < 0.05)}: the noise makes the slow horizontal loop wander, "
         "but no steady offset remains: the filter's bias estimate ends at ("
         + ", ".join(f"{b:.4f}" for b in f["final_bias_estimate_radps"])
-        + ") rad/s against the true (0.01, -0.01, 0.005), so no constant attitude bias is "
+        + ") rad/s against the true ("
+        + ", ".join(f"{b:g}" for b in f["gyro_bias_radps"])
+        + "), so no constant attitude bias is "
         "left to hold the vehicle off its target | " + fc + " |", "",
     ] + _chapter6_margins() + [
         f"Wall time: {h['wall_time_s']:.1f} s ({h['steps']} steps) for the 60 s printed-law "

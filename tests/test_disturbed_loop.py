@@ -19,11 +19,11 @@ DISTURBED_RADIUS = 0.5
 
 @pytest.fixture(scope="module", params=DISTURBED)
 def disturbed(request):
-    return request.param, run(load_scenario(THESIS / f"{request.param}.yaml"), progress=False)
+    return run(load_scenario(THESIS / f"{request.param}.yaml"), progress=False)
 
 
 def test_disturbed_loop_stays_near_hover(disturbed):
-    name, res = disturbed
+    res = disturbed
     late = res.t >= 15.0
     e = np.linalg.norm(res.x - np.asarray(res.scenario.target_position), axis=1)
     assert e[late].max() < DISTURBED_RADIUS

@@ -18,15 +18,12 @@ from se3drake.simulate import (CSV_COLUMNS, ESTIMATOR_COLUMNS, build, configure_
                                initial_state, run, summarize, trajectory_table)
 
 THESIS = Path(__file__).resolve().parents[1] / "diagrams" / "thesis"
-#: The four estimation scenarios (kept out of diagrams/ until the glob-driven tests of
-#: test_scenarios.py / test_stability.py / report.py can take them; see the README).
-ESTIMATION = Path(__file__).resolve().parents[1] / "diagrams" / "thesis"
 FILTER = ["fig5_7_filter_upright", "fig5_10_filter_upside_down"]
 
 
 @pytest.fixture(scope="module")
 def runs():
-    return {n: run(load_scenario(ESTIMATION / f"{n}.yaml"), progress=False)
+    return {n: run(load_scenario(THESIS / f"{n}.yaml"), progress=False)
             for n in FILTER}
 
 

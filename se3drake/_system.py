@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple, Optional
+
 import numpy as np
 
 
@@ -45,3 +47,26 @@ def values(x):
     if a.dtype != object:
         return a.astype(float)
     return np.array([scalar_value(e) for e in a.reshape(-1)], dtype=float).reshape(a.shape)
+
+
+class Guard(NamedTuple):
+    """A run-time condition of a formula: it holds while ``value >= minimum``.
+
+    ``value`` is of the block's scalar type (float, AutoDiffXd or Expression: the
+    compiled loop generates it and checks it in machine code); ``message`` is a
+    format string with ``{value}``, the text of the error when the condition fails
+    (NaN fails).  Laws yield their guards in order, so a float check stops at the
+    first failure before computing anything undefined past it.
+    """
+    value: Any
+    minimum: float
+    message: str
+
+
+def first_failed(guards) -> Optional[str]:
+    """The message of the first failed guard (float or AutoDiffXd values), or None."""
+    for g in guards:
+        v = scalar_value(g.value)
+        if v is None or not v >= g.minimum:
+            return g.message.format(value=float("nan") if v is None else v)
+    return None

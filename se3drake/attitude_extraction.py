@@ -47,6 +47,7 @@ from typing import Union
 import numpy as np
 
 from . import jets
+from ._system import Guard, first_failed
 from .geometry import quat_conjugate, quat_multiply, quat_vector
 from .heading import ConstantHeading, LookAtPoint
 
@@ -87,19 +88,22 @@ class RotationExtraction:
         b3 = np.array([0.0, 0.0, 1.0])
         return np.column_stack([b1, np.cross(b3, b1), b3])
 
-    def singularity(self, T, x):
-        """Name of the failed condition at (T, x) (floats), or None."""
-        T = np.asarray(T, dtype=float)
+    def guards(self, T, x):
+        """The conditions under which R(T, x) is defined, in order (any scalar type):
+        |T| >= MIN_THRUST, and the heading's part normal to the thrust >= MIN_HEADING."""
         n = np.sqrt(T @ T)
-        if not np.isfinite(n) or n < MIN_THRUST:
-            return f"|T| = {n:.3g} < {MIN_THRUST:g}: thrust direction undefined"
+        yield Guard(n, MIN_THRUST, "|T| = {value:.3g} < " + f"{MIN_THRUST:g}"
+                    + ": thrust direction undefined")
         b3 = -T / n
         z = 0.0 * T
-        h = np.asarray(self.heading.heading_jet((np.asarray(x, float), z, z))[0], dtype=float)
+        h = np.asarray(self.heading.heading_jet((x, z, z))[0])
         hp = h - (h @ b3) * b3
-        if np.sqrt(hp @ hp) < MIN_HEADING:
-            return "heading h parallel to the thrust: b1d undefined"
-        return None
+        yield Guard(np.sqrt(hp @ hp), MIN_HEADING,
+                    "heading h parallel to the thrust: b1d undefined")
+
+    def singularity(self, T, x):
+        """Name of the failed condition at (T, x) (floats), or None."""
+        return first_failed(self.guards(np.asarray(T, dtype=float), np.asarray(x, dtype=float)))
 
     def rotation(self, T, x):
         """R(T, x) alone (any scalar type)."""
@@ -156,14 +160,17 @@ class QuaternionExtraction:
         from .geometry import quat_to_rotation
         return quat_to_rotation(self.hover_quaternion(target_position))
 
-    def singularity(self, T, x):
-        T = np.asarray(T, dtype=float)
+    def guards(self, T, x):
+        """|T| >= MIN_THRUST and t3 = T3/|T| <= MAX_T3 (any scalar type)."""
         n = np.sqrt(T @ T)
-        if not np.isfinite(n) or n < MIN_THRUST:
-            return f"|T| = {n:.3g} < {MIN_THRUST:g}: thrust direction undefined"
-        if T[2] / n > MAX_T3:
-            return "T/|T| = +e3 (thrust pointing down): (5.2) is singular at t3 = 1"
-        return None
+        yield Guard(n, MIN_THRUST, "|T| = {value:.3g} < " + f"{MIN_THRUST:g}"
+                    + ": thrust direction undefined")
+        yield Guard(MAX_T3 - T[2] / n, 0.0,
+                    "T/|T| = +e3 (thrust pointing down): (5.2) is singular at t3 = 1")
+
+    def singularity(self, T, x):
+        """Name of the failed condition at (T, x) (floats), or None."""
+        return first_failed(self.guards(np.asarray(T, dtype=float), np.asarray(x, dtype=float)))
 
     def quaternion(self, T, x):
         """Q(T, x) alone (any scalar type)."""

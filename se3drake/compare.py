@@ -26,8 +26,9 @@ def _trapz(y, t):
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
 
 
-def compare(paths, own_initial=False, duration=None):
-    """Run the scenarios; return (rows, runs) with rows a list of dicts."""
+def compare(paths, own_initial=False, duration=None, backend=None):
+    """Run the scenarios; return (rows, runs) with rows a list of dicts.
+    ``backend``: ``compiled`` or ``diagram`` (default: each file's own)."""
     scenarios = [load_scenario(p) for p in paths]
     first = scenarios[0]
     rows, runs = [], []
@@ -37,7 +38,7 @@ def compare(paths, own_initial=False, duration=None):
             sc.initial = copy.deepcopy(first.initial)
             if sc.vehicle.representation != "quaternion":
                 sc.initial.quaternion = None
-        res = run(sc, duration=duration, progress=False)
+        res = run(sc, duration=duration, progress=False, backend=backend)
         s = summarize(res)
         tau2 = np.sum(res.u[:, 1:4] ** 2, axis=1)
         s["torque_effort_N2m2s"] = _trapz(tau2, res.t)

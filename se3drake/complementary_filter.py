@@ -197,6 +197,10 @@ def ComplementaryFilterSystem_(T):
             s = context.get_continuous_state_vector().CopyToVector()
             output.SetFromVector(np.concatenate([self._R_hat(s), s[9:12]]))
 
+        def manifold_projections(self):
+            """[(offset, kind)]: R_hat is put back on SO(3) after each step."""
+            return [(0, "so3")]
+
         def _project(self, context, state):
             xc = state.get_mutable_continuous_state().get_mutable_vector()
             s = xc.CopyToVector()

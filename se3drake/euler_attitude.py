@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import jets
+from ._system import Guard, first_failed
 from .geometry import cross, euler_rate_matrix, euler_rate_matrix_inverse, euler_to_rotation
 
 #: |cos| of phibar or theta below this is treated as singular.
@@ -121,18 +122,21 @@ class EulerExtraction:
     def hover_attitude(self, target_position=None):
         return euler_to_rotation(np.array([0.0, 0.0, self.yaw]))
 
-    def singularity(self, T, x):
-        n = float(np.sqrt(T @ T))
-        if n < 1e-9:
-            return "|T_d| = 0 (Phibar undefined)"
+    def guards(self, T, x=None):
+        """|T_d| > 0, phibar away from +-pi/2, thetabar defined (any scalar type)."""
+        n = np.sqrt(T @ T)
+        yield Guard(n, 1e-9, "|T_d| = 0 (Phibar undefined)")
         u = T / n
-        if 1.0 - abs(u[1]) < MIN_COS ** 2 / 2:
-            return f"phibar = +-pi/2 (e2 . T_d/|T_d| = {u[1]:.6g})"
+        yield Guard(1.0 - abs(u[1]), MIN_COS ** 2 / 2,
+                    "phibar = +-pi/2 (1 - |e2 . T_d/|T_d|| = {value:.6g})")
         c, s = np.cos(self.yaw), np.sin(self.yaw)
         a, b = -(c * u[0] + s * u[1]), -u[2]
-        if a * a + b * b < MIN_COS ** 2:
-            return "thetabar undefined (T_d horizontal in the heading plane)"
-        return None
+        yield Guard(a * a + b * b, MIN_COS ** 2,
+                    "thetabar undefined (T_d horizontal in the heading plane)")
+
+    def singularity(self, T, x=None):
+        """Name of the failed condition at T (floats), or None."""
+        return first_failed(self.guards(np.asarray(T, dtype=float)))
 
     def angles(self, T_jet):
         """Jet of Phibar from the jet of T_d; returns (Phibar jet, |T_d| jet)."""

@@ -55,7 +55,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._system import SingularConfigurationError, describe_state, scalar_value, values
+from ._system import Guard, SingularConfigurationError, describe_state, scalar_value, values
 from .geometry import STANDARD_GRAVITY, cross, euler_rate_matrix, euler_rate_matrix_inverse, \
     euler_to_rotation
 from .paths import PathSpec, compile_expressions
@@ -698,6 +698,20 @@ def PathFollowingController_(T):
             chi = self._chi(context)
             output.SetFromVector(self.law.outputs(chi))
 
+        def compiled_guards(self, context):
+            """The law's run-time conditions as guards (for :mod:`se3drake.compiled`):
+            zeta, cos(phi), cos(theta) away from 0 (Lemma 3.2.1).  The float check's
+            cond(D) < MAX_CONDITION has no straight-line form and is not generated; a
+            D that becomes singular shows as a non-finite derivative instead."""
+            chi = self._chi(context)
+            law = self.law
+            return [Guard(abs(chi[12]), MIN_ZETA_RATIO * law.mass * law.gravity,
+                          "zeta = {value:.3g} ~ 0 (D singular, Lemma 3.2.1)"),
+                    Guard(abs(np.cos(chi[6])), MIN_COS,
+                          "|cos(phi)| = {value:.3g} ~ 0 (D singular, Lemma 3.2.1)"),
+                    Guard(abs(np.cos(chi[7])), MIN_COS,
+                          "|cos(theta)| = {value:.3g} ~ 0 (Euler-angle singularity)")]
+
     return Impl
 
 
@@ -712,16 +726,19 @@ class PathFollowingLoop:
     loggers: dict
 
 
-def build_path_following_loop(plant, law, log=True, log_period=0.0):
+def build_path_following_loop(plant, law, log=True, log_period=0.0, builder=None):
     """Diagram: Euler VehiclePlant <-> PathFollowingController, with loggers
-    ``state`` (plant, 12), ``extension`` (zeta, zeta_dot), ``control`` (4), ``outputs`` (h)."""
+    ``state`` (plant, 12), ``extension`` (zeta, zeta_dot), ``control`` (4), ``outputs`` (h).
+    With ``builder`` the blocks are added to it and ``diagram`` is None."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
     if plant.representation != "euler":
         raise ValueError("path following needs the Euler-angle plant (representation='euler')")
-    b = DiagramBuilder()
+    b = DiagramBuilder() if builder is None else builder
     b.AddSystem(plant)
+    plant.set_name("plant")
     ctrl = b.AddSystem(PathFollowingController(law))
+    ctrl.set_name("controller")
     b.Connect(plant.GetOutputPort("state"), ctrl.GetInputPort("plant_state"))
     b.Connect(ctrl.GetOutputPort("control"), plant.GetInputPort("control"))
     loggers = {}
@@ -730,7 +747,7 @@ def build_path_following_loop(plant, law, log=True, log_period=0.0):
         loggers["state"] = LogVectorOutput(plant.GetOutputPort("state"), b, **kw)
         loggers["control"] = LogVectorOutput(ctrl.GetOutputPort("control"), b, **kw)
         loggers["outputs"] = LogVectorOutput(ctrl.GetOutputPort("path_outputs"), b, **kw)
-    return PathFollowingLoop(b.Build(), plant, ctrl, loggers)
+    return PathFollowingLoop(b.Build() if builder is None else None, plant, ctrl, loggers)
 
 
 def set_loop_state(loop, root_context, chi):

@@ -204,21 +204,51 @@ class PathRunResult:
     bound: dict
 
 
-def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr) -> PathRunResult:
-    """Simulate; raises SingularConfigurationError (time, state, condition) on a singularity."""
+def path_scenario_key(sc: PathScenario) -> str:
+    """What determines a path scenario's generated code (its YAML less the name,
+    the initial condition and the run settings)."""
+    import copy
+    from pydrake.common.yaml import yaml_dump_typed
+    s = copy.copy(sc)
+    s.name, s.description, s.initial, s.simulation = "", "", PathInitial(), Simulation()
+    return "path\n" + yaml_dump_typed(s)
+
+
+def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr,
+                      backend=None) -> PathRunResult:
+    """Simulate; raises SingularConfigurationError (time, state, condition) on a singularity.
+
+    ``backend``: ``compiled`` or ``diagram`` (default: ``simulation.backend``)."""
+    from .simulate import check_backend
     law = make_law(sc)
     v = sc.vehicle
-    plant = VehiclePlant(mass=v.mass, inertia=np.asarray(v.inertia), gravity=v.gravity,
-                         representation="euler")
-    loop = build_path_following_loop(plant, law, log_period=sc.simulation.log_period)
-    simulator = Simulator(loop.diagram)
+    backend = check_backend(backend or sc.simulation.backend)
+
+    def make(builder=None):
+        plant = VehiclePlant(mass=v.mass, inertia=np.asarray(v.inertia), gravity=v.gravity,
+                             representation="euler")
+        return build_path_following_loop(plant, law, log_period=sc.simulation.log_period,
+                                         builder=builder)
+    if backend == "compiled":
+        from .compiled import compile_loop
+        cl = compile_loop(make, key=path_scenario_key(sc))
+        loop, diagram = cl.handle, cl.diagram
+    else:
+        loop = make()
+        diagram = loop.diagram
+    simulator = Simulator(diagram)
     ResetIntegratorFromFlags(simulator, sc.simulation.integrator, sc.simulation.max_step)
     try:
         simulator.get_mutable_integrator().set_target_accuracy(sc.simulation.accuracy)
     except RuntimeError:
         pass
     ctx = simulator.get_mutable_context()
-    set_loop_state(loop, ctx, initial_chi(sc))
+    if backend == "compiled":
+        rctx = cl.reference_diagram.CreateDefaultContext()
+        set_loop_state(cl.reference, rctx, initial_chi(sc))
+        cl.set_state_from(rctx, ctx)
+    else:
+        set_loop_state(loop, ctx, initial_chi(sc))
     T = float(sc.simulation.duration if duration is None else duration)
     wall0 = time.perf_counter()
     try:
@@ -226,7 +256,8 @@ def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr) -> Pat
     except Exception as e:  # noqa: BLE001 - a callback raised inside the integration
         msg = str(e)
         if "t =" not in msg:
-            s = loop.plant.GetMyContextFromRoot(ctx).get_continuous_state_vector().CopyToVector()
+            s = (cl.state_of("plant", ctx) if backend == "compiled" else
+                 loop.plant.GetMyContextFromRoot(ctx).get_continuous_state_vector().CopyToVector())
             msg = f"{msg} (at t = {ctx.get_time():.6g} s, plant state {describe_state(s)})"
         raise SingularConfigurationError(msg) from e
     wall = time.perf_counter() - wall0

@@ -89,7 +89,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .satellite import _flag, _positive, clip_scalar, refuse_symbolic
+from .satellite import _flag, _positive, clip_scalar, flag_or, select
 
 
 def _sqrt(x):
@@ -193,14 +193,12 @@ class Quadrotor:
 
     def allocate(self, u_d, state, vehicle):
         """Motor torques realising u_d (module doc, steps 1-3); flags per rotor."""
-        refuse_symbolic(u_d[0], "Quadrotor.allocate")
         w2, flags = self._speed_squared(u_d)
         b, k, top = self.b, self.k_speed, self.max_motor_torque
         cmd = []
         for i in range(4):
-            wb = _sqrt(w2[i]) if w2[i] > 0.0 else w2[i] * 0.0
+            wb = select(w2[i] > 0.0, _sqrt(w2[i]), w2[i] * 0.0)
             t, f = clip_scalar(b * w2[i] - k * (state[i] - wb), 0.0, top)
             cmd.append(t)
-            if f:
-                flags[i] = 1.0
+            flags[i] = flag_or(flags[i], f)
         return np.array(cmd), np.array(flags)

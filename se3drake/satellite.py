@@ -85,11 +85,29 @@ def clip_scalar(x, lo, hi):
     return x, 0.0
 
 
-def refuse_symbolic(x, where):
-    """TypeError when x is a symbolic Expression (for the allocations, which branch)."""
-    if isinstance(x, sym.Expression):
-        raise TypeError(f"{where}: the allocation branches on values (limits, "
-                        "low speed) and supports float and AutoDiffXd, not symbolic Expression")
+def select(condition, a, b):
+    """``a`` where ``condition`` holds, else ``b``: a Python branch for float and
+    AutoDiffXd (whose comparisons give bools), ``if_then_else`` for a symbolic
+    Formula (so the allocations convert to Expression and compile)."""
+    if type(condition) is Formula:
+        return sym.if_then_else(condition, a, b)
+    return a if condition else b
+
+
+def both(p, q):
+    """Logical and of two conditions (bools or Formulas)."""
+    if type(p) is Formula or type(q) is Formula:
+        return sym.logical_and(p if type(p) is Formula else sym.Formula(bool(p)),
+                               q if type(q) is Formula else sym.Formula(bool(q)))
+    return bool(p) and bool(q)
+
+
+def flag_or(a, b):
+    """1.0 if either clip flag (0.0 or 1.0) is set: ``max`` for floats and AutoDiffXd
+    values, ``max`` of Expressions for symbolic flags."""
+    if isinstance(a, sym.Expression) or isinstance(b, sym.Expression):
+        return sym.max(a, b)
+    return max(float(a), float(b))
 
 
 def _positive(owner, name, value, allow_inf=False):
@@ -185,7 +203,6 @@ class Satellite:
 
     def allocate(self, u_d, state, vehicle):
         """(thrust, tau_w) = u_d (+ Omega x h_w when gyroscopic), clipped; flags."""
-        refuse_symbolic(u_d[0], "Satellite.allocate")
         thrust, f0 = clip_scalar(u_d[0], 0.0, self.max_thrust)
         tau = u_d[1:4]
         if self.gyroscopic:

@@ -83,12 +83,16 @@ class Simulation:
         accuracy: the error-controlled integrator's target accuracy.
         max_step: largest step (s).
         log_period: logging period (s); 0 logs every integrator step.
+        backend: ``compiled`` (the continuous part of the loop generated as one
+            compiled block, :mod:`se3drake.compiled`) or ``diagram`` (every block a
+            Python LeafSystem); the same steps and results to round-off.
     """
     duration: float = 20.0
     integrator: str = "runge_kutta3"
     accuracy: float = 1e-4
     max_step: float = 0.1
     log_period: float = 0.0
+    backend: str = "compiled"
 
 
 @dataclass
@@ -295,6 +299,10 @@ def validate(sc: Scenario):
                  else CONTROL_NAMES)
         sc.sample_and_hold.check(names)
     s = sc.simulation
+    from .compiled import BACKENDS
+    if s.backend not in BACKENDS:
+        raise ValueError(f"simulation.backend must be one of {', '.join(BACKENDS)}, got "
+                         f"{s.backend!r}")
     if not s.duration > 0:
         raise ValueError(f"simulation.duration must be > 0, got {s.duration}")
     if not (0 < s.accuracy < 1):

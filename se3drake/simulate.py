@@ -7,6 +7,7 @@ the numbers of ``summary.json``; ``write_outputs`` writes the CLI's files.
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
 import time
@@ -34,8 +35,9 @@ def make_plant(scenario: Scenario):
                         representation=v.representation)
 
 
-def build(scenario: Scenario, log=True):
-    """The PositionLoop of a scenario (validated)."""
+def build(scenario: Scenario, log=True, builder=None):
+    """The PositionLoop of a scenario (validated); with ``builder``, its blocks are
+    added to that DiagramBuilder and ``PositionLoop.diagram`` is None."""
     validate(scenario)
     plant = make_plant(scenario)
     extra = {}
@@ -49,7 +51,79 @@ def build(scenario: Scenario, log=True):
         extra.update(sample_and_hold=scenario.sample_and_hold)
     return build_position_loop(plant, scenario.translational, scenario.extraction,
                                scenario.tracker, target_position=scenario.target_position,
-                               log=log, log_period=scenario.simulation.log_period, **extra)
+                               log=log, log_period=scenario.simulation.log_period,
+                               builder=builder, **extra)
+
+
+def scenario_key(scenario: Scenario, log=True) -> str:
+    """What determines a scenario's generated code: its YAML without the name, the
+    description, the initial condition and the run settings."""
+    from .scenario import InitialCondition, Simulation, dump_scenario
+    s = copy.copy(scenario)
+    s.name, s.description = "", ""
+    s.initial, s.simulation = InitialCondition(), Simulation()
+    return dump_scenario(s) + f"\nlog: {bool(log)}\n"
+
+
+def compiled_loop(scenario: Scenario, log=True, expose=()):
+    """The scenario's loop with its continuous part compiled
+    (:func:`se3drake.compiled.compile_loop`; traced once, then cached on disk)."""
+    from .compiled import compile_loop
+    validate(scenario)
+    return compile_loop(lambda b: build(scenario, log=log, builder=b),
+                        key=scenario_key(scenario, log), expose=expose)
+
+
+def check_backend(backend):
+    from .compiled import BACKENDS
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return backend
+
+
+class LoopRunner:
+    """A scenario's diagram ready to simulate, with either backend: ``diagram``,
+    ``loggers``, ``plant`` (a float VehiclePlant with the scenario's parameters),
+    :meth:`initialize` (initial state into a root context) and :meth:`plant_state`.
+    ``loop`` is the PositionLoop (diagram backend) or the CompiledLoop."""
+
+    def __init__(self, scenario: Scenario, backend=None, log=True, expose=()):
+        self.scenario = scenario
+        self.backend = check_backend(backend or scenario.simulation.backend)
+        if self.backend == "compiled":
+            cl = compiled_loop(scenario, log=log, expose=expose)
+            self.loop, self.diagram, self.loggers = cl, cl.diagram, cl.loggers
+            self.plant = cl.reference.plant
+        else:
+            loop = build(scenario, log=log)
+            self.loop, self.diagram, self.loggers = loop, loop.diagram, loop.loggers
+            self.plant = loop.plant
+
+    def initialize(self, root_context, scenario: Optional[Scenario] = None):
+        """Seed the noise sources and set the initial state of ``scenario`` (default:
+        this runner's) in a context of :attr:`diagram`."""
+        sc = self.scenario if scenario is None else scenario
+        if self.backend == "diagram":
+            initialize_context(sc, self.loop, root_context)
+            return
+        cl = self.loop
+        rctx = cl.reference_diagram.CreateDefaultContext()
+        initialize_context(sc, cl.reference, rctx)
+        cl.handle.seed_random_sources(root_context)
+        cl.set_state_from(rctx, root_context)
+
+    def plant_state(self, root_context):
+        if self.backend == "diagram":
+            return self.plant.GetMyContextFromRoot(root_context) \
+                .get_continuous_state_vector().CopyToVector()
+        return self.loop.state_of("plant", root_context)
+
+    def output_port(self, block, port):
+        """A block's output port in :attr:`diagram` (compiled: the compiled block's
+        port ``block.port``, which must have been exposed)."""
+        if self.backend == "diagram":
+            return getattr(self.loop, block).GetOutputPort(port)
+        return self.loop.output_port(block, port)
 
 
 def initialize_context(scenario: Scenario, loop, root_context):
@@ -125,6 +199,8 @@ class RunResult:
     steps: int
     loop: Any = None
     extra: Dict[str, Any] = field(default_factory=dict)
+    #: ``compiled`` or ``diagram``: how the loop was run.
+    backend: str = "diagram"
 
 
 def _progress(frac, t, wall, stream):
@@ -137,22 +213,24 @@ def _progress(frac, t, wall, stream):
 
 
 def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional[bool] = None,
-        stream=sys.stderr) -> RunResult:
+        stream=sys.stderr, backend: Optional[str] = None) -> RunResult:
     """Simulate a scenario.
 
     Args:
         duration: overrides ``scenario.simulation.duration``.
         progress: show a progress bar (default: when the run takes more than ~2 s).
+        backend: ``compiled`` or ``diagram``; overrides ``scenario.simulation.backend``.
     Raises:
         SingularConfigurationError: a stage met a singular configuration, or the state
             stopped being finite (the message gives the time and the state).
     """
-    loop = build(scenario)
+    runner = LoopRunner(scenario, backend)
+    loop = runner.loop
     T = float(scenario.simulation.duration if duration is None else duration)
-    simulator = Simulator(loop.diagram)
+    simulator = Simulator(runner.diagram)
     configure_simulator(simulator, scenario.simulation)
     ctx = simulator.get_mutable_context()
-    pctx = initialize_context(scenario, loop, ctx)
+    runner.initialize(ctx)
     simulator.Initialize()
     chunks = 100
     wall0 = time.perf_counter()
@@ -164,12 +242,12 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
         except Exception as e:  # a Python callback raised inside the integration
             msg = str(e)
             if "t =" not in msg:
-                s = pctx.get_continuous_state_vector().CopyToVector()
+                s = runner.plant_state(ctx)
                 msg = f"{msg} (at t = {ctx.get_time():.6g} s, plant state {describe_state(s)})"
             if shown:
                 stream.write("\n")
             raise SingularConfigurationError(msg) from e
-        s = pctx.get_continuous_state_vector().CopyToVector()
+        s = runner.plant_state(ctx)
         if not np.all(np.isfinite(s)):
             raise SingularConfigurationError(
                 f"the state stopped being finite at t = {ctx.get_time():.6g} s: "
@@ -183,29 +261,31 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
     wall = time.perf_counter() - wall0
     if shown and getattr(stream, "isatty", lambda: False)():
         stream.write("\n")
-    slog = loop.loggers["state"].FindLog(ctx)
-    ulog = loop.loggers["control"].FindLog(ctx)
+    loggers = runner.loggers
+    slog = loggers["state"].FindLog(ctx)
+    ulog = loggers["control"].FindLog(ctx)
     t = slog.sample_times()
     S = slog.data().T
     U = ulog.data().T
     n = min(len(t), U.shape[0])
     t, S, U = t[:n], S[:n], U[:n]
-    plant = loop.plant
+    plant = runner.plant
     R = np.array([plant.rotation_from_state(s) for s in S])
     na = plant.num_states - 9
     extra = {}
-    if "estimator" in loop.loggers:
-        E = loop.loggers["estimator"].FindLog(ctx).data().T
+    if "estimator" in loggers:
+        E = loggers["estimator"].FindLog(ctx).data().T
         m = min(n, E.shape[0])
         t, S, U, R, E = t[:m], S[:m], U[:m], R[:m], E[:m]
         extra["R_hat"] = E[:, 0:9].reshape(-1, 3, 3)
         extra["b_hat"] = E[:, 9:12]
     for key in ("command", "applied_command", "clipped", "actuator_state", "applied_control"):
-        if key in loop.loggers:
-            D = loop.loggers[key].FindLog(ctx)
+        if key in loggers:
+            D = loggers[key].FindLog(ctx)
             extra[key] = _resample(D.sample_times(), D.data().T, t)
     return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U, wall,
-                     simulator.get_integrator().get_num_steps_taken(), loop, extra)
+                     simulator.get_integrator().get_num_steps_taken(), loop, extra,
+                     runner.backend)
 
 
 def _resample(ts, data, t):
@@ -246,6 +326,7 @@ def summarize(res: RunResult) -> Dict[str, Any]:
         "max_displacement_from_start_m": float(np.linalg.norm(res.x - res.x[0], axis=1).max()),
         "max_tilt_deg": float(tilt.max()),
         "final_speed_mps": float(np.linalg.norm(res.v[-1])),
+        "backend": res.backend,
         "integrator": sc.simulation.integrator,
         "accuracy": sc.simulation.accuracy,
         "steps": int(res.steps),

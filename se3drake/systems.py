@@ -169,6 +169,12 @@ def AttitudeExtractor_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.law, converter=converter)
 
+        def compiled_guards(self, context):
+            """The extraction's run-time conditions at this context (for the compiled
+            loop, :mod:`se3drake.compiled`): the law's guards on (T_d, x)."""
+            j = self.tx_port.Eval(context)
+            return list(self.law.guards(j[0:3], j[9:12]))
+
         def _calc(self, context, output):
             j = self.tx_port.Eval(context)
             if self._check:

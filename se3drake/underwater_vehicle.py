@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .satellite import _positive, clip_scalar, refuse_symbolic
+from .satellite import _positive, both, clip_scalar, select
 
 
 def axial_speed(vehicle):
@@ -118,18 +118,15 @@ class UnderwaterVehicle:
 
     def allocate(self, u_d, state, vehicle):
         """(thrust, delta_R, delta_S) realising u_d's u1, u2, u3; flags (module doc)."""
-        refuse_symbolic(u_d[0], "UnderwaterVehicle.allocate")
         kR, kS = self.fin_coefficients()
         a, vmin = self.max_fin_angle, self.min_speed
         thrust, f0 = clip_scalar(u_d[0], 0.0, self.max_thrust)
         va = axial_speed(vehicle)
         v2 = va * va
         slow = v2 < vmin * vmin
-        if slow:
-            v2 = v2 * 0.0 + vmin * vmin
+        v2 = select(slow, v2 * 0.0 + vmin * vmin, v2)
         dR, fR = clip_scalar(u_d[1] / (kR * v2), -a, a)
         dS, fS = clip_scalar(u_d[2] / (kS * v2), -a, a)
-        if slow:
-            fR = 1.0 if (u_d[1] > 0.0 or u_d[1] < 0.0) else fR
-            fS = 1.0 if (u_d[2] > 0.0 or u_d[2] < 0.0) else fS
+        fR = select(both(slow, u_d[1] != 0.0), 1.0, fR)
+        fS = select(both(slow, u_d[2] != 0.0), 1.0, fS)
         return np.array([thrust, dR, dS]), np.array([f0, fR, fS])

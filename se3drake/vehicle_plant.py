@@ -57,7 +57,7 @@ from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from ._system import SingularConfigurationError, describe_state
+from ._system import Guard, SingularConfigurationError, describe_state, first_failed
 from .geometry import (E3, STANDARD_GRAVITY, check_rotation, check_unit_quaternion, cross,
                        euler_rate_matrix_inverse, euler_to_rotation, hat, project_to_so3,
                        quat_multiply,
@@ -285,15 +285,32 @@ def VehiclePlant_(T):
                 fd = td = np.zeros(3)
             att = s[self._att]
             if self.representation == "euler" and self._checks:
-                if abs(np.cos(att[1])) < EULER_MIN_COS:
+                why = first_failed(self._guards(att))
+                if why is not None:
                     raise SingularConfigurationError(
                         f"VehiclePlant (euler) at t = {context.get_time():.6g} s: "
-                        f"cos(theta) = {np.cos(att[1]):.3g}, Y(Phi) of (2.8) is singular; "
-                        f"state = {describe_state(s)}")
+                        f"{why}; state = {describe_state(s)}")
             dx, dv, dA, dW = vehicle_derivatives(
                 s[0:3], s[3:6], att, s[self._om], u, fd, td, self.mass, self.gravity,
                 self.inertia, self.inertia_inv, self.representation, self.k_manifold)
             derivatives.get_mutable_vector().SetFromVector(np.concatenate([dx, dv, dA, dW]))
+
+        def _guards(self, att):
+            if self.representation == "euler":
+                yield Guard(abs(np.cos(att[1])), EULER_MIN_COS,
+                            "cos(theta) = {value:.3g}, Y(Phi) of (2.8) is singular")
+
+        def compiled_guards(self, context):
+            """The plant's run-time conditions (for :mod:`se3drake.compiled`)."""
+            return list(self._guards(context.get_continuous_state_vector().CopyToVector()
+                                     [self._att]))
+
+        def manifold_projections(self):
+            """[(offset in the state, kind)] of the per-step projection (module doc)."""
+            if not self.project or self.representation == "euler":
+                return []
+            kind = "so3" if self.representation == "rotation_matrix" else "unit_quaternion"
+            return [(6, kind)]
 
         def _project(self, context, state):
             # Projection step (Hairer, Lubich & Wanner, Geometric Numerical Integration,

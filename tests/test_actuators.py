@@ -309,8 +309,18 @@ def test_clip_helper_on_float_autodiff_and_symbolic():
     y, f = clip_scalar(Expression(v), 0.0, 2.0)
     assert y.Evaluate({v: 5.0}) == 2.0 and y.Evaluate({v: 1.0}) == 1.0
     assert f.Evaluate({v: 5.0}) == 1.0 and f.Evaluate({v: 1.0}) == 0.0
-    with pytest.raises(TypeError, match="Expression"):
-        Quadrotor().allocate(np.array([Expression(v)] * 4), np.zeros(4), None)
+    # The allocations branch through these helpers, so they convert to Expression too
+    # (the compiled loop generates them): symbolic and float allocations agree.
+    q = Quadrotor()
+    u = np.array([20.0, 0.3, -0.2, 0.05])
+    vs = [Variable(f"u{i}") for i in range(4)]
+    for state in (q.equilibrium_state(u), q.equilibrium_state(u) * 1.3):
+        cmd, flags = q.allocate(u, state, None)
+        cs, fs = q.allocate(np.array([Expression(x) for x in vs]), state, None)
+        env = dict(zip(vs, u))
+        value = lambda e: e.Evaluate(env) if isinstance(e, Expression) else float(e)  # noqa: E731
+        assert np.allclose([value(c) for c in cs], cmd, rtol=1e-12)
+        assert np.allclose([value(f) for f in fs], flags)
 
 
 # -- satellite --------------------------------------------------------------------------

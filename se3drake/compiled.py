@@ -65,7 +65,7 @@ from . import codegen
 from ._system import SingularConfigurationError, describe_state
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 BACKENDS = ("compiled", "diagram")
 
 
@@ -254,7 +254,7 @@ class CompiledLoopSystem(LeafSystem):
         self.functions = functions
         n = plan["num_states"]
         self._n = n
-        self.DeclareContinuousState(n)
+        xc = self.DeclareContinuousState(n)
         self._inputs = [self.DeclareVectorInputPort(p["name"], p["size"])
                         for p in plan["inputs"]]
         fn = {f["name"]: f for f in plan["functions"]}
@@ -265,6 +265,10 @@ class CompiledLoopSystem(LeafSystem):
         self._d_inputs = self._port_slots(d["inputs"])
         self._z = functions.z
         for out in plan["outputs"]:
+            if out.get("whole_state"):
+                # the whole state (a plant alone in the loop): Drake's own port, no callback
+                self.DeclareStateOutputPort(out["name"], xc)
+                continue
             f = fn[out["function"]]
             prereq = {self.time_ticket(), self.xc_ticket()} | {
                 self.input_port_ticket(self._inputs[i].get_index()) for i in f["inputs"]}
@@ -471,10 +475,12 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
         if (ks, int(ps)) not in wanted:
             wanted.append((ks, int(ps)))
     outputs = []
+    state_nodes = [prog.nodes.index(("in", 1 + i)) for i in range(n)]
     for ks, ps in wanted:
         nodes = output_nodes(ks, ps)
         outputs.append({"name": f"{names[ks]}.{systems[ks].get_output_port(ps).get_name()}",
                         "size": len(nodes), "block": [ks, ps], "nodes": nodes,
+                        "whole_state": n > 0 and nodes == state_nodes,
                         "sinks": [[k, p] for (k, p), src in sorted(conn.items())
                                   if src == (ks, ps) and kept[k]]})
 

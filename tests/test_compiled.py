@@ -119,11 +119,19 @@ def _close(a, b, what, tol=1e-9):
     assert err < tol, f"{what}: compiled and diagram differ by {err:.3g} (relative)"
 
 
+#: Loops so ill-conditioned that round-off alone changes the diagram's own steps:
+#: Chapter 6's self-consistent moving-mass law is unstable with its 0.2 s delay, and
+#: moving the diagram's initial position by 1e-13 m changes its steps from 428 to 439
+#: within 0.2 s (measured).  They are compared over a shorter run.
+SENSITIVE = {"fig6_3_coaxial_self_consistent": 0.05}
+
+
 @pytest.mark.parametrize("path", _position_files(), ids=lambda p: Path(p).stem)
 def test_compiled_loop_equals_diagram_on_every_shipped_scenario(path):
     sc = load_scenario(path)
-    a = run(sc, duration=DURATION, progress=False, backend="diagram")
-    b = run(sc, duration=DURATION, progress=False, backend="compiled")
+    T = SENSITIVE.get(Path(path).stem, DURATION)
+    a = run(sc, duration=T, progress=False, backend="diagram")
+    b = run(sc, duration=T, progress=False, backend="compiled")
     assert b.backend == "compiled" and a.backend == "diagram"
     assert b.steps == a.steps
     assert b.state.shape == a.state.shape
@@ -186,11 +194,14 @@ def test_generated_extraction_guards_agree_with_the_float_checks():
 def test_euler_plant_guard_fires_from_compiled_code():
     """Chapter 6's Euler-angle plant at pitch pi/2: Y(Phi) of (2.8) is singular."""
     sc = load_scenario(ROOT / "diagrams/thesis/fig6_3_coaxial_hil.yaml")
-    sc.initial.angular_velocity = [0.0, 40.0, 0.0]          # pitch up through pi/2
-    with pytest.raises(SingularConfigurationError) as e:
-        run(sc, duration=0.5, progress=False, backend="compiled")
-    msg = str(e.value)
-    assert "t = " in msg and "state" in msg
+    th = np.pi / 2 - 1e-4                                    # cos(theta) = 1e-4 < 1e-3
+    sc.initial.attitude = [[np.cos(th), 0.0, np.sin(th)], [0.0, 1.0, 0.0],
+                           [-np.sin(th), 0.0, np.cos(th)]]
+    for backend in ("diagram", "compiled"):
+        with pytest.raises(SingularConfigurationError) as e:
+            run(sc, duration=0.5, progress=False, backend=backend)
+        msg = str(e.value)
+        assert "t = 0" in msg and "cos(theta) = 0.0001" in msg and "state" in msg, msg
 
 
 # -- cache and fallback ------------------------------------------------------------------

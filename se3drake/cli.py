@@ -37,7 +37,8 @@ def _cmd_simulate(args):
           f"({sc.vehicle.representation} plant, {type(sc.translational).__name__} -> "
           f"{type(sc.extraction).__name__} -> {type(sc.tracker).__name__})", file=sys.stderr)
     try:
-        res = run(sc, duration=args.duration, progress=True if args.progress else None)
+        res = run(sc, duration=args.duration, progress=True if args.progress else None,
+                  backend=args.backend)
     except SingularConfigurationError as e:
         print(f"se3drake simulate: run stopped: {e}", file=sys.stderr)
         return 3
@@ -65,7 +66,7 @@ def _simulate_path(args):
           f"{args.duration if args.duration is not None else sc.simulation.duration:g} s",
           file=sys.stderr)
     try:
-        res = run_path_scenario(sc, duration=args.duration)
+        res = run_path_scenario(sc, duration=args.duration, backend=args.backend)
     except SingularConfigurationError as e:
         print(f"se3drake simulate: run stopped: {e}", file=sys.stderr)
         return 3
@@ -97,7 +98,8 @@ def _cmd_linearize(args):
 
 
 def _cmd_delay_margin(args):
-    from .delay_margin import delay_margin_report, parse_scale_gains, write_report
+    from .delay_margin import delay_margin_report, parse_scale_gains
+    from .delay_margin_report import write_report
     from .scenario import ScenarioError, load_scenario
     try:
         sc = load_scenario(args.scenario)
@@ -137,7 +139,7 @@ def _cmd_compare(args):
     from .scenario import ScenarioError
     try:
         rows, runs, first = compare(args.scenarios, own_initial=args.own_initial,
-                                    duration=args.duration)
+                                    duration=args.duration, backend=args.backend)
     except ScenarioError as e:
         print(f"se3drake compare: {e}", file=sys.stderr)
         return 2
@@ -164,12 +166,13 @@ def _cmd_report(args):
 
 
 def _cmd_benchmark(args):
-    from .benchmark import main as benchmark
+    from .benchmark_report import main as benchmark
     return benchmark(args.out, quick=args.quick)
 
 
 def _cmd_montecarlo(args):
-    from .montecarlo import run_montecarlo, unwinding_comparison, write_report
+    from .montecarlo import run_montecarlo, unwinding_comparison
+    from .montecarlo_report import write_report
     from .scenario import ScenarioError, load_scenario
     try:
         sc = load_scenario(args.scenario)
@@ -208,6 +211,13 @@ def _cmd_montecarlo(args):
     return 0
 
 
+def _backend_option(parser):
+    parser.add_argument("--backend", choices=("compiled", "diagram"), default=None,
+                        help="compiled: the loop's continuous part as one generated, "
+                        "compiled block (fast); diagram: every block a Python LeafSystem "
+                        "(default: the scenario's simulation.backend, compiled unless set)")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="se3drake", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -222,6 +232,7 @@ def main(argv=None):
                    help="also write animation.html (Meshcat replay, opens offline)")
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     s.add_argument("--progress", action="store_true", help="always show progress")
+    _backend_option(s)
     s.set_defaults(func=_cmd_simulate)
 
     lz = sub.add_parser("linearize", help="eigenvalue stability report at hover, reduced "
@@ -251,6 +262,7 @@ def main(argv=None):
     c.add_argument("--duration", type=float, default=None)
     c.add_argument("--own-initial", action="store_true",
                    help="keep each file's initial condition (default: the first file's)")
+    _backend_option(c)
     c.set_defaults(func=_cmd_compare)
 
     r = sub.add_parser("reproduce", help="regenerate analysis/thesis_reproduction.md")

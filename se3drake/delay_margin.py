@@ -22,44 +22,15 @@ loop is continuous.  The analysis:
    (checked: ``input_normal_leak``) and the normal block only contributes the
    spurious discrete eigenvalues ``exp(A_n h)``.
 
-2. **One period, exactly.**  Write ``d = q h + r`` (``q = floor(d/h)``, ``0 <= r < h``,
-   :func:`~se3drake.sample_and_hold.delay_split`) and ``s_k = y(k h)`` for the sample
-   taken at ``k h``.  The block's output changes at ``j h + d = (j + q) h + r``, to
-   ``s_j``.  On the period ``[k h, (k+1) h)`` that gives:
-
-   * on ``[k h, k h + r)``: the last change was at ``(k - 1) h + r``, to ``s_{k-1-q}``;
-   * on ``[k h + r, (k+1) h)``: the change at ``k h + r``, to ``s_{k-q}``.
-
-   (For r = 0 the first piece is empty and w = ``s_{k-q}`` on the whole period.)
-   w is piecewise constant, so with the zero-order-hold pieces
-   ``Phi(tau) = e^{A tau}``, ``Gamma(tau) = int_0^tau e^{A s} ds B``:
-
-       x((k+1) h) = Phi(h) x(k h) + Phi(h - r) Gamma(r) s_{k-1-q} + Gamma(h - r) s_{k-q}.
-
-   ``Phi(r), Gamma(r)`` and ``Phi(h-r), Gamma(h-r)`` are Drake's
-   ``DiscreteTimeApproximation`` of the continuous part over r and h - r
-   (:func:`zoh`; :func:`zoh_expm` is the same from a matrix exponential, the tests
-   check they agree), and ``Phi(h) = Phi(h - r) Phi(r)``.  The sample at ``k h``
-   reads the block's input before the update at that instant, when w still holds
-   ``s_{k-1-q}``:  ``s_k = C x(k h) + D s_{k-1-q}``.  (D = 0 in these loops; it is
-   kept for generality.)
+2. **One period, exactly** (:mod:`se3drake.sampled_data`): with ``d = q h + r`` the
+   held w is piecewise constant on each period, so the zero-order-hold pieces of the
+   continuous part over r and h - r (Drake's ``DiscreteTimeApproximation``) give the
+   exact one-period map.
 
 3. **The augmented state** ``z_k = (x(k h), s_{k-1}, ..., s_{k-1-q})`` (the block's
-   buffer of q + 1 samples) obeys ``z_{k+1} = M z_k`` with (:func:`sampled_data_matrix`)
-
-       s_k        = C x + D s_{k-1-q}
-       x_{k+1}    = Phi(h) x + Phi(h-r) Gamma(r) s_{k-1-q} + Gamma(h-r) [s_k if q = 0 else s_{k-q}]
-       buffer'    = (s_k, s_{k-1}, ..., s_{k-q}).
-
-   The loop is asymptotically stable iff the spectral radius of M is < 1.  M depends
-   continuously on d (at ``r -> h`` the formula tends to the one with ``q + 1, r = 0``;
-   the extra buffer slot adds an eigenvalue 0), so the spectral radius is a
-   continuous function of the delay.  Eigenvalues within 1e-9 of the unit circle
-   are reported as neutral.  Checks: for d = 0, M is the plain ZOH loop
-   ``Phi(h) + Gamma(h) C`` (plus zeros); as h -> 0 its eigenvalues tend to
-   ``exp(lambda h)`` of the continuous loop ``A + B C``; the scalar loop
-   ``dx/dt = -a x + b w, w = -k x`` has the characteristic polynomial
-   ``z^{q+1} (z - Phi(h)) + k (Gamma(h-r) z + Phi(h-r) Gamma(r))`` (tests).
+   buffer of q + 1 samples) obeys ``z_{k+1} = M z_k``
+   (:func:`~se3drake.sampled_data.sampled_data_matrix`); the loop is asymptotically
+   stable iff the spectral radius of M is < 1, a continuous function of the delay.
 
 4. **Delay margin** (:func:`max_stable_delay`): the largest d such that *every*
    delay in [0, d] gives a stable loop.  Stability need not be monotone in d (a
@@ -75,139 +46,41 @@ loop is continuous.  The analysis:
 5. **Gain scaling** (``--scale-gains tracker.KR=0.5,1,2``): the margin per factor
    (a dotted scenario field; lists are scaled entry by entry).
 
-6. **Simulation cross-check** (:func:`simulation_check`): the real loop (the
-   SampleAndHoldDelay in place, nothing linearised) from a small perturbation of
-   hover, at 0.8 and 1.25 times the margin: the deviation must decay, then grow, at
-   rates close to ``ln(rho) / h``.
+6. **Simulation cross-check** (:mod:`se3drake.delay_margin_simulation`): the real
+   loop (the SampleAndHoldDelay in place, nothing linearised) from a small
+   perturbation of hover, at 0.8 and 1.25 times the margin: the deviation must decay,
+   then grow, at rates close to ``ln(rho) / h``.
 
-Outputs: ``DIR/delay_margin.json`` (``max_stable_delay_s``, ``sample_period_s``,
-``scenario_delay_s``, ``spectral_radius_at_scenario_delay``,
-``stable_at_scenario_delay``, ``curve`` when scaling, ``simulation_check``, ...),
-``DIR/delay_margin.md``, ``DIR/spectral_radius.png`` and (scaling)
-``DIR/gain_scaling.png``, (simulation) ``DIR/simulation_check.png``.
+This module computes: :func:`delay_margin_report` returns the study as a dict.
+:mod:`se3drake.delay_margin_report` writes it: ``DIR/delay_margin.json``
+(``max_stable_delay_s``, ``sample_period_s``, ``scenario_delay_s``,
+``spectral_radius_at_scenario_delay``, ``stable_at_scenario_delay``, ``curve`` when
+scaling, ``simulation_check``, ...), ``DIR/delay_margin.md``,
+``DIR/spectral_radius.png`` and (scaling) ``DIR/gain_scaling.png``, (simulation)
+``DIR/simulation_check.png``.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Optional
 
 import numpy as np
-from pydrake.systems.analysis import DiscreteTimeApproximation
-from pydrake.systems.primitives import Linearize, LinearSystem
+from pydrake.systems.primitives import Linearize
 
 from .sample_and_hold import delay_split
+# expm, zoh, zoh_expm, the simulation helpers and the writers (delay_margin_report, which
+# does not import this module) are only re-exported: they were defined here first.
+from .sampled_data import (NEUTRAL_TOL, expm, sampled_data_matrix, spectrum,  # noqa: F401
+                           zoh, zoh_expm)
+from .delay_margin_simulation import (dominant_mode_perturbation,  # noqa: F401
+                                      simulate_deviation, simulation_check)
+from .delay_margin_report import markdown, write_report  # noqa: F401
 
-#: | |z| - 1 | below this is "on the unit circle" (neutral).
-NEUTRAL_TOL = 1e-9
 #: delays are bisected to this (s).
 DELAY_TOL = 1e-7
-
-
-# --------------------------------------------------------------------------------------
-# Zero-order-hold pieces and the one-period map
-# --------------------------------------------------------------------------------------
-
-def zoh(A, B, tau):
-    """(Phi, Gamma) = (e^{A tau}, int_0^tau e^{A s} ds B) by Drake's
-    ``DiscreteTimeApproximation`` (zero-order hold); (I, 0) for tau = 0."""
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
-    n, m = B.shape
-    if tau <= 0.0:
-        return np.eye(n), np.zeros((n, m))
-    sys = LinearSystem(A, B, np.zeros((0, n)), np.zeros((0, m)))
-    dsys = DiscreteTimeApproximation(sys, float(tau))
-    return np.array(dsys.A()), np.array(dsys.B()).reshape(n, m)
-
-
-def expm(M):
-    """Matrix exponential by scaling and squaring of a Taylor series (exact to
-    round-off for the small matrices here; numpy has no expm and scipy is not a
-    dependency)."""
-    M = np.asarray(M, dtype=float)
-    nrm = np.max(np.sum(np.abs(M), axis=1), initial=0.0)
-    s = max(0, int(math.ceil(math.log2(nrm / 0.25))) if nrm > 0.25 else 0)
-    X = M / 2.0 ** s
-    E = np.eye(M.shape[0])
-    term = np.eye(M.shape[0])
-    for k in range(1, 30):
-        term = term @ X / k
-        E = E + term
-        if np.max(np.abs(term), initial=0.0) < 1e-18 * max(1.0, np.max(np.abs(E))):
-            break
-    for _ in range(s):
-        E = E @ E
-    return E
-
-
-def zoh_expm(A, B, tau):
-    """(Phi, Gamma) from ``expm([[A, B], [0, 0]] tau)`` (the check of :func:`zoh`)."""
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
-    n, m = B.shape
-    Mx = np.zeros((n + m, n + m))
-    Mx[:n, :n] = A
-    Mx[:n, n:] = B
-    E = expm(Mx * float(tau))
-    return E[:n, :n], E[:n, n:]
-
-
-def sampled_data_matrix(A, B, C, D, period, delay, zoh_fn=zoh):
-    """M with ``z_{k+1} = M z_k``, ``z_k = (x(k h), s_{k-1}, ..., s_{k-1-q})``.
-
-    The exact one-period map of ``dx/dt = A x + B w``, ``y = C x + D w`` with w the
-    output of a SampleAndHoldDelay(period h, delay d) fed by y (module doc, 2-3).
-    Returns (M, q, r).
-    """
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    n = A.shape[0]
-    B = np.asarray(B, dtype=float).reshape(n, -1)
-    m = B.shape[1]
-    C = np.asarray(C, dtype=float).reshape(m, n)
-    D = np.asarray(D, dtype=float).reshape(m, m)
-    h = float(period)
-    q, r = delay_split(h, float(delay))
-    Phi_r, Gam_r = zoh_fn(A, B, r)
-    Phi_2, Gam_2 = zoh_fn(A, B, h - r)
-    Phi_h = Phi_2 @ Phi_r
-    G_old = Phi_2 @ Gam_r            # multiplies s_{k-1-q} (held on [kh, kh + r))
-    G_new = Gam_2                    # multiplies s_{k-q}   (held on [kh + r, (k+1)h))
-    P = q + 1                        # buffer slots: s_{k-1}, ..., s_{k-1-q}
-    N = n + m * P
-    M = np.zeros((N, N))
-
-    def slot(j):                     # columns of s_{k-j}, j = 1..P
-        return slice(n + m * (j - 1), n + m * j)
-
-    # the new sample s_k = C x + D s_{k-1-q}
-    S = np.zeros((m, N))
-    S[:, :n] = C
-    S[:, slot(P)] += D
-    # x_{k+1}
-    M[:n, :n] = Phi_h
-    M[:n, slot(P)] += G_old
-    if q == 0:
-        M[:n, :] += G_new @ S
-    else:
-        M[:n, slot(q)] += G_new
-    # buffer shift
-    M[slot(1), :] = S
-    for j in range(2, P + 1):
-        M[slot(j), slot(j - 1)] = np.eye(m)
-    return M, q, r
-
-
-def spectrum(M):
-    """(eigenvalues sorted by decreasing modulus, spectral radius)."""
-    lam = np.linalg.eigvals(M) if M.size else np.zeros(0, dtype=complex)
-    lam = lam[np.argsort(-np.abs(lam))]
-    return lam, float(np.max(np.abs(lam), initial=0.0))
 
 
 # --------------------------------------------------------------------------------------
@@ -626,180 +499,7 @@ def gain_curve(scenario, path, factors, max_delay=None):
 
 
 # --------------------------------------------------------------------------------------
-# Simulation cross-check
-# --------------------------------------------------------------------------------------
-
-#: perturbation directions (unit-ish) of position, attitude (rotation vector), Omega.
-_PERTURB = (np.array([1.0, -0.6, 0.8]), np.array([0.7, 1.0, -0.5]), np.array([-0.4, 0.9, 0.6]))
-
-
-def _deviation(plant, s, x0, Rbar):
-    from .geometry import so3_log
-    R = plant.rotation_from_state(s)
-    na = plant.num_states - 9
-    return float(np.linalg.norm(np.concatenate([
-        s[0:3] - x0[0:3], s[3:6], so3_log(Rbar.T @ R), s[6 + na:9 + na]])))
-
-
-def dominant_mode_perturbation(part, delay, size=1e-3):
-    """The x-part of the eigenvector of the one-period map with the largest |z| at
-    ``delay``, as a perturbation of each subsystem's state ({name: vector}, embedding
-    coordinates), scaled so that its plant part has norm ``size``."""
-    M = part.matrix(delay)
-    lam, V = np.linalg.eig(M)
-    n = part.A.shape[0]
-    v = V[:n, int(np.argmax(np.abs(lam)))]
-    xi = v.real if np.linalg.norm(v.real) >= 0.3 * np.linalg.norm(v) else v.imag
-    plant_ix = [i for g, ix in part.info["groups"] if g in
-                ("position", "velocity", "attitude", "angular_velocity") for i in ix]
-    scale = np.linalg.norm(xi[plant_ix]) if plant_ix else np.linalg.norm(xi)
-    X = part.info["tangent_basis"] @ (xi * (size / max(scale, 1e-300)))
-    return {name: X[a:b] for name, (a, b) in part.info["layout"].items()}
-
-
-def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor=100.0,
-                       samples=400, direction=None):
-    """Simulate the real loop (SampleAndHoldDelay with delay ``delay``) from hover
-    perturbed by ``perturbation`` (m, rad, rad/s along fixed directions), or by
-    ``direction`` ({subsystem name: state increment}, e.g.
-    :func:`dominant_mode_perturbation`; attitudes put back on their manifold).
-
-    Returns (t, deviation, note): deviation the norm of (x - xbar, v, log(Rbar^T R),
-    Omega), sampled ``samples`` times; stops early once it exceeds ``grow_factor``
-    times its start (``note`` says why a run stopped).
-    """
-    from pydrake.systems.analysis import Simulator
-    from ._system import SingularConfigurationError
-    from .geometry import project_to_so3, so3_exp
-    from .simulate import build, configure_simulator
-    from .stability import analysis_scenario, set_equilibrium
-    from .vehicle_plant import project_attitude
-    sc, _ = analysis_scenario(scenario)
-    sc.sample_and_hold = copy.deepcopy(sc.sample_and_hold)
-    sc.sample_and_hold.delay = float(delay)
-    loop = build(sc, log=False)
-    sim = Simulator(loop.diagram)
-    configure_simulator(sim, sc.simulation)
-    ctx = sim.get_mutable_context()
-    eq = set_equilibrium(sc, loop, ctx)
-    plant = loop.plant
-    x0, Rbar = eq["plant_state"], eq["rotation"]
-    if direction is None:
-        e = float(perturbation)
-        dp, da, dw = (e * v for v in _PERTURB)
-        s0 = plant.make_state(x0[0:3] + dp, np.zeros(3), Rbar @ so3_exp(da), dw)
-    else:
-        for sys in loop.diagram.GetSystems():
-            dx = direction.get(sys.get_name())
-            if dx is None or sys is plant:
-                continue
-            sub = sys.GetMyMutableContextFromRoot(ctx)
-            xs = sub.get_continuous_state_vector().CopyToVector() + dx
-            if sys is loop.estimator and xs.size == 12:
-                xs[0:9] = project_to_so3(xs[0:9].reshape(3, 3)).reshape(9)
-            sub.SetContinuousState(xs)
-        s0 = x0 + direction["plant"]
-        att = slice(6, plant.num_states - 3)
-        s0[att] = project_attitude(s0[att], plant.representation)
-    pctx = plant.GetMyContextFromRoot(ctx)
-    pctx.SetContinuousState(s0)
-    sim.Initialize()
-    dev0 = _deviation(plant, s0, x0, Rbar)
-    ts, devs = [0.0], [dev0]
-    note = None
-    for k in range(1, samples + 1):
-        t = duration * k / samples
-        try:
-            sim.AdvanceTo(t)
-        except (RuntimeError, SingularConfigurationError) as ex:
-            note = f"stopped at t = {ctx.get_time():.4g} s: {str(ex)[:200]}"
-            break
-        s = pctx.get_continuous_state_vector().CopyToVector()
-        if not np.all(np.isfinite(s)):
-            note = f"state not finite at t = {t:.4g} s"
-            break
-        ts.append(t)
-        devs.append(_deviation(plant, s, x0, Rbar))
-        if devs[-1] > grow_factor * dev0:
-            note = f"deviation exceeded {grow_factor:g} x its start at t = {t:.4g} s"
-            break
-    return np.array(ts), np.array(devs), note
-
-
-def _fit_rate(t, dev, t_from):
-    """Exponential rate (1/s) of the envelope of ``dev`` after ``t_from``: a line
-    through the log of the maxima of 8 equal windows."""
-    sel = t >= t_from
-    t, dev = t[sel], dev[sel]
-    if len(t) < 16:
-        return None
-    edges = np.linspace(t[0], t[-1], 9)
-    tc, lm = [], []
-    for a, b in zip(edges[:-1], edges[1:]):
-        w = (t >= a) & (t <= b)
-        if np.any(w) and np.max(dev[w]) > 0:
-            j = np.argmax(np.where(w, dev, -np.inf))
-            tc.append(t[j])
-            lm.append(math.log(dev[j]))
-    if len(tc) < 3:
-        return None
-    return float(np.polyfit(tc, lm, 1)[0])
-
-
-def simulation_check(scenario, margin, part=None, factors=(0.8, 1.25), perturbation=1e-3,
-                     max_duration=10.0, along_mode=True):
-    """Simulate the real loop at ``factor * margin`` for each factor (module doc, 6).
-
-    The start is hover perturbed along the dominant mode of the one-period map at that
-    delay (``along_mode``; the hold's buffer starts at its hover value, which excites
-    the other, faster modes a little) or along fixed directions.
-    """
-    part = open_loop(scenario) if part is None else part
-    h = part.period
-    runs = []
-    for f in factors:
-        d = float(f * margin)
-        lam, rho = spectrum(part.matrix(d))
-        predicted_stable = rho < 1.0 - NEUTRAL_TOL
-        rate = math.log(rho) / h if rho > 0 else -np.inf
-        # long enough to see the slowest mode move by e^-5 (decay) or e^5 (growth), at most
-        # max_duration
-        duration = float(np.clip(5.0 / max(abs(rate), 1e-3), 2.0, max_duration))
-        direction = dominant_mode_perturbation(part, d, perturbation) if along_mode else None
-        t, dev, note = simulate_deviation(scenario, d, duration, perturbation,
-                                          direction=direction)
-        dev0 = dev[0]
-        early = float(np.max(dev[t <= 0.25 * t[-1]]))
-        tail = float(np.max(dev[t >= 0.9 * t[-1]]))
-        fit_from = 0.25 * t[-1]
-        fitted = _fit_rate(t, dev, fit_from)
-        grew = bool((note is not None and "exceeded" in note) or tail > 3.0 * early
-                    or (fitted is not None and fitted > 0 and tail > early))
-        decayed = bool(not grew and (tail < 0.1 * early
-                                     or (fitted is not None and fitted < 0 and tail < early)))
-        observed = "grows" if grew else ("decays" if decayed else "inconclusive")
-        fit_from = 0.25 * t[-1]
-        runs.append({
-            "delay_s": d, "delay_over_margin": float(f),
-            "predicted_spectral_radius": rho, "predicted_stable": bool(predicted_stable),
-            "predicted_rate_per_s": float(rate),
-            "observed": observed, "observed_rate_per_s": fitted,
-            "agrees": (observed == "decays") == predicted_stable and observed != "inconclusive",
-            "initial_deviation": float(dev0), "final_deviation": float(dev[-1]),
-            "max_deviation": float(np.max(dev)), "simulated_s": float(t[-1]),
-            "note": note,
-            "t": t.tolist(), "deviation": dev.tolist(),
-        })
-    return {"perturbation": float(perturbation),
-            "start": ("hover + the dominant mode of the one-period map at each delay"
-                      if along_mode else "hover + fixed directions"),
-            "deviation": "|(x - xbar, v, log(Rbar^T R), Omega)| of the real loop "
-                         "(SampleAndHoldDelay in place, nonlinear)",
-            "runs": runs, "agrees": all(r["agrees"] for r in runs)}
-
-
-# --------------------------------------------------------------------------------------
-# The report
+# The study: everything ``se3drake delay-margin`` reports, as a dict
 # --------------------------------------------------------------------------------------
 
 def _cplx(z):
@@ -864,168 +564,3 @@ def delay_margin_report(scenario, scale_gains=None, max_delay=None, simulate=Tru
             rep["simulation_check"] = {"skipped": "no finite delay margin to bracket"}
     return rep
 
-
-def write_report(rep, out_dir):
-    """DIR/delay_margin.json, DIR/delay_margin.md and the PNGs; returns the Path."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = ["delay_margin.json", "delay_margin.md", "spectral_radius.png"]
-    _plot_radius(rep, out / "spectral_radius.png")
-    if rep.get("curve"):
-        _plot_curve(rep, out / "gain_scaling.png")
-        files.append("gain_scaling.png")
-    sim = rep.get("simulation_check") or {}
-    if sim.get("runs"):
-        _plot_simulation(rep, out / "simulation_check.png")
-        files.append("simulation_check.png")
-    rep = dict(rep, files=files)
-    (out / "delay_margin.json").write_text(json.dumps(rep, indent=2) + "\n")
-    (out / "delay_margin.md").write_text(markdown(rep))
-    return out
-
-
-def _ms(x):
-    return "—" if x is None else f"{1e3 * x:.2f} ms"
-
-
-def markdown(rep):
-    m = rep["margin"]
-    ms = rep["max_stable_delay_s"]
-    lines = [f"# Delay margin of `{rep['scenario']}`", ""]
-    if ms is None:
-        head = "the loop is **unstable already at zero delay** with this sample period"
-    elif m["bounded_by_scan_limit"]:
-        head = f"stable for every delay scanned, up to {_ms(ms)} (the scan's end)"
-    else:
-        head = (f"largest delay with every smaller delay stable: **{_ms(ms)}** "
-                f"({m['max_stable_delay_periods']:.2f} sample periods)")
-    lines += [f"Sample-and-hold on {', '.join(rep['held_channels'])}: period "
-              f"h = {_ms(rep['sample_period_s'])}; {head}.", "",
-              f"At the scenario's delay d = {_ms(rep['scenario_delay_s'])} (q = "
-              f"{rep['delay_split']['q']}, r = {_ms(rep['delay_split']['r_s'])}): spectral "
-              f"radius {rep['spectral_radius_at_scenario_delay']:.6f}, "
-              f"**{'stable' if rep['stable_at_scenario_delay'] else 'unstable'}** "
-              f"(augmented state of dimension {rep['augmented_dimension']}).", ""]
-    if rep["neutral_eigenvalues_at_scenario_delay"]:
-        lines += [f"Eigenvalues on the unit circle (neutral): "
-                  f"{rep['neutral_eigenvalues_at_scenario_delay']}.", ""]
-    lines += [f"At zero delay (plain zero-order hold): spectral radius "
-              f"{rep['spectral_radius_at_zero_delay']:.6f}; without the hold (continuous "
-              f"loop) the spectral abscissa is {rep['continuous_loop_spectral_abscissa']:.4g} 1/s.",
-              ""]
-    if m["restabilises"]:
-        lines += ["Stability is **not monotone** in the delay here: the loop is stable "
-                  "again on " + ", ".join(f"[{_ms(a)}, {_ms(b)}]"
-                                          for a, b in m["restabilised_intervals"])
-                  + " (grid points), after losing it at "
-                  + _ms(m["first_unstable_delay_s"]) + "; the margin counts only [0, d].", ""]
-    cp = rep["continuous_part"]
-    lines += [f"Method: {rep['method']}. Continuous part: {cp['embedding_dimension']} states "
-              f"reduced to {cp['tangent_dimension']} tangent ones (invariance residual "
-              f"{cp['tangent_invariance_residual']:.1e}, input leak into normal directions "
-              f"{cp['input_normal_leak']:.1e}); spurious discrete eigenvalues "
-              f"{len(rep['spurious_discrete_eigenvalues'])} ({rep['spurious_reason']}).", ""]
-    if cp.get("removed_for_analysis"):
-        lines += [f"Removed for the analysis: {'; '.join(cp['removed_for_analysis'])}.", ""]
-    lines += ["| eigenvalue at the scenario's delay | modulus |", "|---|---|"]
-    for re_, im in rep["eigenvalues_at_scenario_delay"][:8]:
-        lines.append(f"| {re_:.6f} {'+' if im >= 0 else '-'} {abs(im):.6f}j | "
-                     f"{math.hypot(re_, im):.6f} |")
-    lines.append("")
-    if rep.get("curve"):
-        sg = rep["scale_gains"]
-        lines += [f"## Gain scaling: `{sg['field']}` (nominal {sg['nominal']})", "",
-                  "| scale | largest stable delay | spectral radius at scenario delay | note |",
-                  "|---|---|---|---|"]
-        for row in rep["curve"]:
-            rr = row.get("spectral_radius_at_scenario_delay")
-            note = row.get("error", "")
-            if row.get("bounded_by_scan_limit"):
-                note = "stable to the scan's end"
-            elif row.get("restabilises"):
-                note = "stability returns at larger delays"
-            lines.append(f"| {row['scale']:g} | {_ms(row['max_stable_delay_s'])} | "
-                         f"{'—' if rr is None else f'{rr:.6f}'} | {note} |")
-        lines.append("")
-    sim = rep.get("simulation_check")
-    if sim:
-        lines += ["## Simulation cross-check", ""]
-        if "skipped" in sim:
-            lines += [f"Skipped: {sim['skipped']}.", ""]
-        else:
-            lines += [f"Start: {sim['start']}, of size {sim['perturbation']:g} in the "
-                      f"plant's (m, m/s, rad, rad/s); deviation: {sim['deviation']}.", "",
-                      "| delay | / margin | predicted radius | predicted rate (1/s) | "
-                      "simulation | observed rate (1/s) | agrees |", "|---|---|---|---|---|---|---|"]
-            for r in sim["runs"]:
-                orate = r["observed_rate_per_s"]
-                lines.append(f"| {_ms(r['delay_s'])} | {r['delay_over_margin']:g} | "
-                             f"{r['predicted_spectral_radius']:.6f} | "
-                             f"{r['predicted_rate_per_s']:.3g} | {r['observed']} "
-                             f"({r['initial_deviation']:.2g} -> {r['final_deviation']:.2g} in "
-                             f"{r['simulated_s']:.3g} s) | "
-                             f"{'—' if orate is None else f'{orate:.3g}'} | "
-                             f"{'yes' if r['agrees'] else 'NO'} |")
-            lines.append("")
-    return "\n".join(lines)
-
-
-def _figure(size=(7, 4.5)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=size, dpi=120)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _plot_radius(rep, path):
-    m = rep["margin"]
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    d = 1e3 * np.array(m["delays_s"])
-    ax.plot(d, m["spectral_radius"], "-", color="tab:blue", lw=1.2, label="spectral radius")
-    ax.axhline(1.0, color="0.3", lw=1)
-    if rep["max_stable_delay_s"] is not None:
-        ax.axvline(1e3 * rep["max_stable_delay_s"], color="tab:green", ls="--",
-                   label=f"margin {1e3 * rep['max_stable_delay_s']:.2f} ms")
-    ax.axvline(1e3 * rep["scenario_delay_s"], color="tab:red", ls=":",
-               label=f"scenario delay {1e3 * rep['scenario_delay_s']:.2f} ms")
-    ax.set_xlabel("delay d (ms)")
-    ax.set_ylabel("spectral radius of the one-period map")
-    ax.set_title(f"{rep['scenario']}: h = {1e3 * rep['sample_period_s']:.3g} ms")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.savefig(path)
-
-
-def _plot_curve(rep, path):
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    rows = [r for r in rep["curve"] if r.get("max_stable_delay_s") is not None]
-    s = [r["scale"] for r in rows]
-    y = [1e3 * r["max_stable_delay_s"] for r in rows]
-    ax.plot(s, y, "o-", color="tab:blue", label="largest stable delay")
-    ax.axhline(1e3 * rep["scenario_delay_s"], color="tab:red", ls=":",
-               label="scenario delay")
-    ax.axvline(1.0, color="0.6", lw=0.8)
-    ax.set_xlabel(f"scale of {rep['scale_gains']['field']}")
-    ax.set_ylabel("largest stable delay (ms)")
-    ax.set_title(f"{rep['scenario']}: delay margin vs gain")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.savefig(path)
-
-
-def _plot_simulation(rep, path):
-    fig = _figure()
-    ax = fig.add_subplot(1, 1, 1)
-    for r in rep["simulation_check"]["runs"]:
-        ax.semilogy(r["t"], r["deviation"],
-                    label=f"d = {1e3 * r['delay_s']:.2f} ms ({r['delay_over_margin']:g} x "
-                          f"margin): {r['observed']}")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("deviation from hover")
-    ax.set_title(f"{rep['scenario']}: the real sampled-data loop")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.savefig(path)

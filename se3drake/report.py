@@ -102,7 +102,8 @@ SCALE_GAINS = {"fig6_3_coaxial_hil": ("tracker.K3", (0.25, 0.5, 1.0, 2.0, 4.0)),
 def delay_margin_reports(out_dir=ANALYSIS, stream=sys.stderr, simulate=True):
     """``se3drake delay-margin`` for every shipped diagram with a sample-and-hold:
     ``analysis/delay_margin/<name>/`` and the summary ``analysis/delay_margin.md``."""
-    from .delay_margin import delay_margin_report, write_report
+    from .delay_margin import delay_margin_report
+    from .delay_margin_report import write_report
     out_dir = Path(out_dir)
     rows = []
     for p in delay_margin_diagrams():
@@ -177,7 +178,7 @@ def main(quick=False):
     from .reproduction import main as reproduce
     reproduce()
     if not quick:
-        from .montecarlo import report as montecarlo_report
+        from .montecarlo_report import report as montecarlo_report
         montecarlo_report(str(ANALYSIS / "montecarlo.md"))
     print(f"se3drake report: regenerated {ANALYSIS}")
     return 0

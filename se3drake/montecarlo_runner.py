@@ -1,0 +1,247 @@
+"""One scenario's diagram, built once and reset for every Monte Carlo sample.
+
+:class:`SampleRunner` is what a worker process of :mod:`se3drake.montecarlo` holds: the
+scenario's closed loop and its ``Simulator``, reset per sample and run to the sample's
+record.
+
+Classification
+    A sample *converged* if it never raised, and at the end
+    ``||x - xbar|| < 0.05 m`` and the rotation angle from the hover attitude
+    (:func:`se3drake.simulate.hover_attitude`) is below 0.05 rad.  For each sample
+    the run records the settling time (after which ``||x - xbar||`` stays below
+    0.05 m, as in ``summary.json``), the largest ``||x - xbar||`` over the run
+    (``max_excursion_m``), the rotation angle travelled (the integral of
+    ``|Omega| dt``), the integrator steps and, for the quaternion loop, the scalar
+    part ``eta`` of the quaternion error ``Q_d^-1 Q`` at the start and at the end.
+    Each failure is written with its initial state to ``montecarlo.json`` and as a
+    ready-to-run scenario file in ``DIR/failures/`` (``se3drake simulate`` on it
+    replays the same run: the integration below is the one of
+    :func:`se3drake.simulate.run`).
+
+One diagram per process
+    Samples are sent in chunks to a ``concurrent.futures.ProcessPoolExecutor``
+    (``workers=1`` runs in-process, serially).  Each process builds the scenario's
+    diagram *once* (a module-level cache in :mod:`se3drake.montecarlo`, keyed by the
+    scenario text and the duration) and, per sample, resets it: a fresh integrator
+    from the scenario's settings (otherwise the integrator's step-size memory of the
+    previous sample changes the result in the last digits, and results would depend
+    on which worker ran which samples), time 0, logs cleared, the plant's continuous state,
+    ``Simulator.Initialize()``.  Python ``LeafSystem`` diagrams leak memory when
+    they are built over and over (measured here at about 0.6 MB per build); with
+    one diagram per process the resident set stays flat.  ``/proc/self/status``
+    VmRSS is read before the first sample of every chunk (the diagram built) and
+    after every sample; ``montecarlo.json`` reports ``rss_mb_first``, ``rss_mb_last``,
+    ``rss_mb_max``, ``rss_mb_growth`` (each the largest over the workers) and the
+    per-worker traces (``rss_by_worker``).
+    :func:`se3drake.montecarlo.memory_comparison` measures what rebuilding the diagram
+    for every sample would cost instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Dict, Optional
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from .geometry import quat_to_rotation, rotation_angle
+from .scenario import InitialCondition, Scenario, validate
+from . import simulate as _simulate
+from .simulate import SETTLING_RADIUS, build, configure_simulator, hover_attitude
+
+#: Final ||x - xbar|| below this (m) counts as converged.
+POSITION_TOL = SETTLING_RADIUS
+#: Final rotation angle from the hover attitude below this (rad) counts as converged.
+ATTITUDE_TOL = 0.05
+#: A sample taking more integrator steps than this stops with an error (a guard
+#: against a run that stalls with tiny steps).
+MAX_STEPS = 200_000
+#: The integration advances in this many equal chunks, as in ``simulate.run``, so a
+#: failure replayed with ``se3drake simulate`` integrates exactly the same way.
+CHUNKS = 100
+
+
+# --------------------------------------------------------------------------
+# Memory
+# --------------------------------------------------------------------------
+def rss_mb() -> float:
+    """This process's resident set size (VmRSS of /proc/self/status), MB (NaN if unknown)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+# --------------------------------------------------------------------------
+# A sample's initial condition
+# --------------------------------------------------------------------------
+def _native_attitude(ic, representation):
+    return ic["quaternion"] if representation == "quaternion" else ic["attitude"]
+
+
+def initial_condition(ic: Dict[str, Any], representation: str) -> InitialCondition:
+    """The scenario schema's InitialCondition of a sample (quaternion kept for a
+    quaternion plant, where its sign matters)."""
+    return InitialCondition(
+        position=[float(a) for a in ic["position"]],
+        velocity=[float(a) for a in ic["velocity"]],
+        attitude=[[float(a) for a in row] for row in ic["attitude"]],
+        quaternion=([float(a) for a in ic["quaternion"]]
+                    if representation == "quaternion" else None),
+        angular_velocity=[float(a) for a in ic["angular_velocity"]])
+
+
+# --------------------------------------------------------------------------
+# One diagram, reset per sample
+# --------------------------------------------------------------------------
+class SampleRunner:
+    """A scenario's diagram and simulator, built once and reset for every sample.
+
+    Args:
+        scenario: the scenario (validated here).
+        duration: simulated time per sample (default: the scenario's).
+        max_steps: integrator-step budget per sample.
+    """
+
+    def __init__(self, scenario: Scenario, duration: Optional[float] = None,
+                 max_steps: int = MAX_STEPS):
+        validate(scenario)
+        self.scenario = scenario
+        self.duration = float(scenario.simulation.duration if duration is None else duration)
+        self.max_steps = int(max_steps)
+        self.loop = build(scenario, log=True)
+        self.plant = self.loop.plant
+        self.simulator = Simulator(self.loop.diagram)
+        configure_simulator(self.simulator, scenario.simulation)
+        self.context = self.simulator.get_mutable_context()
+        self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)
+        self.extraction_context = self.loop.extraction.GetMyContextFromRoot(self.context)
+        self.reference_port = self.loop.extraction.GetOutputPort("attitude_reference")
+        self.xbar = np.asarray(scenario.target_position, dtype=float)
+        self.Rbar = hover_attitude(scenario)
+        self.quaternion = self.plant.representation == "quaternion"
+        self.quaternion_reference = scenario.extraction.representation == "quaternion"
+        self.Qbar = (scenario.extraction.check().hover_quaternion(self.xbar)
+                     if scenario.extraction.representation == "quaternion" else None)
+        na = self.plant.num_states - 9
+        self._att = slice(6, 6 + na)
+        self._om = slice(6 + na, 9 + na)
+        # Pristine time, state and parameters of every block (filters, noise sources...).
+        self._context0 = self.context.Clone()
+
+    def reset(self, ic: Dict[str, Any], native_state):
+        """Put the simulator back at t = 0 with the plant at ``native_state``."""
+        # A fresh integrator (same scheme, accuracy, max step): no step-size memory
+        # of the previous sample, so a sample's result does not depend on its history.
+        configure_simulator(self.simulator, self.scenario.simulation)
+        self.context.SetTimeStateAndParametersFrom(self._context0)
+        for logger in self.loop.loggers.values():
+            logger.FindMutableLog(self.context).Clear()
+        init = getattr(_simulate, "initialize_context", None)
+        if init is not None:
+            # What ``simulate.run`` does (noise seeds, estimator's initial estimate...)
+            # with this sample's initial condition, so a replay integrates the same run.
+            init(dataclasses.replace(self.scenario, initial=initial_condition(
+                ic, self.plant.representation)), self.loop, self.context)
+            if not np.array_equal(
+                    self.plant_context.get_continuous_state_vector().CopyToVector(),
+                    native_state):
+                raise AssertionError("initialize_context set a different plant state")
+        else:
+            self.plant_context.SetContinuousState(native_state)
+        self.simulator.Initialize()
+
+    def _reference_error(self, state):
+        """(rotation angle of the attitude error R_d^T R, eta of Q_d^-1 Q or None) now."""
+        try:
+            r = self.reference_port.Eval(self.extraction_context)
+        except Exception:  # noqa: BLE001 - the extraction itself may be singular here
+            return None, None
+        if self.quaternion_reference:
+            Qd = np.asarray(r[1:5])
+            Q = np.asarray(state[self._att])
+            Q = Q / np.linalg.norm(Q)
+            Rd = quat_to_rotation(Qd)
+            eta = float(Qd @ Q)
+        else:
+            Rd = np.asarray(r[1:10]).reshape(3, 3)
+            eta = None
+        R = self.plant.rotation_from_state(state)
+        return rotation_angle(Rd.T @ R), eta
+
+    def simulate(self, ic: Dict[str, Any], keep_trajectory=False) -> Dict[str, Any]:
+        """Run one sample (an initial-condition dict); return its record."""
+        wall0 = time.perf_counter()
+        native = self.plant.make_state(ic["position"], ic["velocity"],
+                                       _native_attitude(ic, self.plant.representation),
+                                       ic["angular_velocity"])
+        self.reset(ic, native)
+        err0, eta0 = self._reference_error(native)
+        error = None
+        T = self.duration
+        integ = self.simulator.get_integrator()
+        try:
+            for k in range(1, CHUNKS + 1):
+                self.simulator.AdvanceTo(T * k / CHUNKS)
+                s = self.plant_context.get_continuous_state_vector().CopyToVector()
+                if not np.all(np.isfinite(s)):
+                    raise FloatingPointError(
+                        f"the state stopped being finite at t = {self.context.get_time():.6g} s")
+                if integ.get_num_steps_taken() > self.max_steps:
+                    raise RuntimeError(
+                        f"step budget exceeded: {integ.get_num_steps_taken()} integrator steps "
+                        f"> {self.max_steps} by t = {self.context.get_time():.6g} s")
+        except Exception as e:  # noqa: BLE001 - any failure of the run is a result
+            error = f"{type(e).__name__}: {e}"
+        log = self.loop.loggers["state"].FindLog(self.context)
+        t = np.array(log.sample_times())
+        S = np.array(log.data()).T
+        rec: Dict[str, Any] = {"index": int(ic["index"]), "error": error,
+                               "t_end_s": float(self.context.get_time()),
+                               "steps": int(integ.get_num_steps_taken())}
+        if len(t) == 0:
+            S = native.reshape(1, -1)
+            t = np.zeros(1)
+        dist = np.linalg.norm(S[:, 0:3] - self.xbar, axis=1)
+        Rf = self.plant.rotation_from_state(S[-1])
+        W = np.linalg.norm(S[:, self._om], axis=1)
+        from .plots import settling_time
+        settling = settling_time(t, dist, SETTLING_RADIUS)
+        rec.update({
+            "final_position_error_m": float(dist[-1]),
+            "final_attitude_error_rad": rotation_angle(self.Rbar.T @ Rf),
+            "final_speed_mps": float(np.linalg.norm(S[-1, 3:6])),
+            "final_rate_radps": float(W[-1]),
+            "initial_distance_m": float(dist[0]),
+            "max_excursion_m": float(dist.max()),
+            "settling_time_s": settling,
+            "angle_travelled_rad": float(np.sum(0.5 * (W[1:] + W[:-1]) * np.diff(t))),
+            "initial_attitude_error_rad": err0,
+            "initial_eta": eta0,
+        })
+        if self.quaternion and self.Qbar is not None:
+            Qf = S[-1, self._att] / np.linalg.norm(S[-1, self._att])
+            rec["final_eta"] = float(self.Qbar @ Qf)    # scalar part of Qbar^-1 Q
+        rec["converged"] = bool(error is None
+                                and rec["final_position_error_m"] < POSITION_TOL
+                                and rec["final_attitude_error_rad"] < ATTITUDE_TOL)
+        if error is not None:
+            rec["reason"] = f"raised at t = {rec['t_end_s']:.6g} s: {error}"
+        elif not rec["converged"]:
+            rec["reason"] = (f"not converged after {T:g} s: |x - xbar| = "
+                             f"{rec['final_position_error_m']:.3g} m (tol {POSITION_TOL:g}), "
+                             f"attitude error {rec['final_attitude_error_rad']:.3g} rad "
+                             f"(tol {ATTITUDE_TOL:g})")
+        else:
+            rec["reason"] = None
+        rec["wall_s"] = time.perf_counter() - wall0
+        if keep_trajectory:
+            rec["trajectory"] = {"t": t, "state": S}
+        return rec
+

@@ -352,6 +352,73 @@ OPTIMISATIONS: List[str] = [
 # --------------------------------------------------------------------------
 # analysis/benchmarks.md
 # --------------------------------------------------------------------------
+#: Targets of issue 10 (reported against, not tests).
+TARGETS = {"Chapter 5": 300.0, "Chapter 6, full rotor model": 50.0,
+           "Chapter 6, quasi-steady rotors": 50.0, "Chapter 6 with sensors and filter": 5.0}
+TARGET_MC_PER_MINUTE = 2000.0
+
+
+def backends_markdown(study) -> List[str]:
+    """The backends section (:func:`se3drake.benchmark_backends.run`)."""
+    L = ["## Backends: compiled against diagram against fused numpy", "",
+         "Each row runs one shipped scenario from its initial condition with the "
+         "scenario's integrator and accuracy, no loggers, best of the repeats, the three "
+         "backends alternately in the same process (`se3drake/benchmark_backends.py`). "
+         "*same steps*: the compiled loop took exactly the diagram's integrator steps; "
+         "*max diff*: the largest difference of the final plant states.", "",
+         "| scenario | row | sim s | diagram x real time | compiled x real time | fused x "
+         "real time | compiled / diagram | compiled / fused | us per eval (compiled) | "
+         "steps | same steps | max diff | target |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in study["rows"]:
+        d, c, f = r["runs"]["diagram"], r["runs"]["compiled"], r["runs"].get("fused")
+        target = TARGETS.get(r["label"])
+        met = ("" if target is None else
+               f"{target:g}x: {'met' if c.realtime_factor >= target else 'not met'}")
+        fused = "" if f is None else f"{f.realtime_factor:.1f}"
+        over = r["speedup_over_fused"]
+        over = "" if over is None else f"{over:.1f}"
+        L.append(f"| {r['scenario']} | {r['label']} | {r['duration_s']:g} | "
+                 f"{d.realtime_factor:.1f} | **{c.realtime_factor:.0f}** | "
+                 f"{fused} | {r['speedup']:.1f} | {over} | "
+                 f"{c.us_per_eval:.1f} | {c.steps} | {'yes' if r['same_steps'] else 'no'} | "
+                 f"{r['max_state_difference']:.1e} | {met} |")
+    lim = study["limits"]
+    L += ["", "### What limits the compiled rows", "",
+          f"On Figure 5.2's loop ({lim['operations']} operations after sharing; "
+          f"backend {lim['kind']}): the generated function itself costs "
+          f"{lim['generated_function_us']:.2f} us a call through cffi; "
+          f"`CalcTimeDerivatives` of the compiled block called from Python costs "
+          f"{lim['compiled_block_derivatives_us']:.1f} us (Drake's dispatch into a Python "
+          "LeafSystem, the state copy and the write-back: the floor of this design), "
+          f"the whole compiled diagram's {lim['compiled_diagram_derivatives_us']:.1f} us, "
+          f"against {lim['diagram_diagram_derivatives_us']:.0f} us for the diagram of "
+          "Python blocks.  What remains of a compiled run's wall time is Drake's own per-step "
+          "work (error control, the per-step attitude projection, which is a Python "
+          "callback too, and the event machinery), not the model.", ""]
+    L += ["### Tracing and compiling", "",
+          "An empty cache folder; *first build* traces the blocks, generates C and compiles "
+          "it; *cached build* is the second `compiled_loop` of the same scenario (trace and "
+          "library loaded from the cache).", "",
+          "| scenario | operations | trace s | compile + load s | first build s | cached "
+          "build s |", "|---|---|---|---|---|---|"]
+    for t in study["tracing"]:
+        L.append(f"| {t['scenario']} | {t['operations']} | {t['trace_s']:.2f} | "
+                 f"{t['compile_and_load_s']:.2f} | {t['first_build_s']:.2f} | "
+                 f"{t['cached_build_s']:.3f} |")
+    L += ["", "### Monte Carlo throughput (Figure 5.2's loop, random attitudes)", "",
+          f"Target: {TARGET_MC_PER_MINUTE:g} runs of 20 s per minute on 2 cores (wall time "
+          "of the whole `run_montecarlo`, building the loop in each worker included).", "",
+          "| backend | workers | samples | s per sample | runs per minute | converged | "
+          "median sample wall s |", "|---|---|---|---|---|---|---|"]
+    for m in study["montecarlo"]:
+        L.append(f"| {m['backend']} | {m['workers']} | {m['samples']} | {m['duration_s']:g} | "
+                 f"**{m['runs_per_minute']:.0f}** | {m['converged']} | "
+                 f"{m['median_sample_wall_s']:.3f} |")
+    L.append("")
+    return L
+
+
 def main(out="analysis/benchmarks.md", quick=False) -> int:
     """Run the benchmark, print the tables and write the report to ``out``.
 
@@ -393,6 +460,9 @@ def main(out="analysis/benchmarks.md", quick=False) -> int:
              f"output of a {reference[0]} run at accuracy {reference[1]:g}.  *final state diff* "
              "= max_i |s_diagram(T)_i - s_fused(T)_i| over the native state.")
     L.append("")
+    from . import benchmark_backends
+    print("backends: compiled, diagram, fused ...", file=sys.stderr)
+    L.extend(backends_markdown(benchmark_backends.run(quick)))
     print(TABLE_HEADER)
     print(TABLE_RULE)
     results = []

@@ -192,7 +192,8 @@ def _cmd_montecarlo(args):
     res = run_montecarlo(sc, args.samples, args.seed, workers=args.workers,
                          duration=args.duration, position_range=args.position_range,
                          velocity_range=args.velocity_range, rate_range=args.rate_range,
-                         progress=True if args.progress else None, scenario_file=args.scenario)
+                         progress=True if args.progress else None, scenario_file=args.scenario,
+                         backend=args.backend)
     unw = unwinding_comparison(sc) if args.compare_unwinding else None
     paths = write_report(res, args.out, sc, unwinding=unw)
     keys = ("samples", "converged", "converged_fraction", "raised", "wall_time_s",
@@ -295,6 +296,7 @@ def main(argv=None):
                     help="also compare QuaternionPD sign 'wen' and 'short_way' from a start "
                     "near eta = -1 (quaternion loops)")
     mc.add_argument("--progress", action="store_true", help="always show progress")
+    _backend_option(mc)
     mc.set_defaults(func=_cmd_montecarlo)
 
     rp = sub.add_parser("report", help="regenerate the reports of record under analysis/ "

@@ -169,6 +169,7 @@ class _Functions:
         self.g = np.zeros(1)
         self.y = {n: np.zeros(max(1, s)) for n, s in self.size.items()}
         self.kind = "python"
+        self._pbuf = None
         lib = build_library(c_source) if prefer_c else None
         if lib is not None:
             try:
@@ -222,11 +223,20 @@ class _Functions:
         return call
 
     def project(self, x):
-        """Apply the manifold projections to the float array ``x`` in place."""
-        if self.kind == "c":
-            self._project(self._cast.cast("double*", x.ctypes.data))
+        """The float array ``x`` with the manifold projections applied (a buffer of
+        this object's, overwritten by the next call)."""
+        buf = self._pbuf
+        if buf is None or len(buf) != len(x):
+            self._pbuf = buf = np.array(x, dtype=float)
+            if self.kind == "c":
+                self._pptr = self._cast.cast("double*", buf.ctypes.data)
         else:
-            self._py_project(x)
+            buf[:] = x
+        if self.kind == "c":
+            self._project(self._pptr)
+        else:
+            self._py_project(buf)
+        return buf
 
 
 # -- the compiled block ---------------------------------------------------------------
@@ -325,9 +335,7 @@ class CompiledLoopSystem(LeafSystem):
 
     def _project(self, context, state):
         xc = state.get_mutable_continuous_state().get_mutable_vector()
-        s = xc.CopyToVector()
-        self.functions.project(s)
-        xc.SetFromVector(s)
+        xc.SetFromVector(self.functions.project(xc.CopyToVector()))
 
 
 # -- tracing -------------------------------------------------------------------------

@@ -75,6 +75,7 @@ Reports (:mod:`se3drake.montecarlo_report`)
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
 import socket
@@ -221,7 +222,8 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
                    progress: Optional[bool] = None, stream=sys.stderr,
                    max_steps: int = MAX_STEPS, mp_context=None,
                    scenario_file: Optional[str] = None,
-                   initial_conditions: Optional[List[Dict[str, Any]]] = None) -> Dict[str, Any]:
+                   initial_conditions: Optional[List[Dict[str, Any]]] = None,
+                   backend: Optional[str] = None) -> Dict[str, Any]:
     """Monte Carlo test of a scenario's almost-global stability (see the module doc).
 
     Args:
@@ -238,10 +240,17 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
         progress: True always shows a progress bar (tqdm) on ``stream``; None when
             the run takes more than ~2 s; False never.
         initial_conditions: use these dicts instead of drawing (``index`` keys kept).
+        backend: ``compiled`` or ``diagram`` (default: the scenario's
+            ``simulation.backend``); every worker builds, or loads from the cache, its
+            own compiled loop once (a Dask worker on another machine too).
     Returns:
         The dict written to ``montecarlo.json`` (see
         :func:`se3drake.montecarlo_report.write_report`).
     """
+    if backend is not None:
+        from .simulate import check_backend
+        scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
+            scenario.simulation, backend=check_backend(backend)))
     validate(scenario)
     T = float(scenario.simulation.duration if duration is None else duration)
     if not T > 0:
@@ -348,6 +357,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
         "integrator": scenario.simulation.integrator,
         "accuracy": scenario.simulation.accuracy,
         "max_step_s": scenario.simulation.max_step,
+        "backend": scenario.simulation.backend,
         "position_range_m": position_range,
         "velocity_range_mps": velocity_range,
         "rate_range_radps": rate_range,

@@ -48,8 +48,7 @@ from pydrake.systems.analysis import Simulator
 
 from .geometry import quat_to_rotation, rotation_angle
 from .scenario import InitialCondition, Scenario, validate
-from . import simulate as _simulate
-from .simulate import SETTLING_RADIUS, build, configure_simulator, hover_attitude
+from .simulate import SETTLING_RADIUS, LoopRunner, configure_simulator, hover_attitude
 
 #: Final ||x - xbar|| below this (m) counts as converged.
 POSITION_TOL = SETTLING_RADIUS
@@ -107,22 +106,27 @@ class SampleRunner:
         scenario: the scenario (validated here).
         duration: simulated time per sample (default: the scenario's).
         max_steps: integrator-step budget per sample.
+        backend: ``compiled`` or ``diagram`` (default: ``simulation.backend``); the
+            compiled loop is built (or loaded from the cache) once per process.
     """
 
     def __init__(self, scenario: Scenario, duration: Optional[float] = None,
-                 max_steps: int = MAX_STEPS):
+                 max_steps: int = MAX_STEPS, backend: Optional[str] = None):
         validate(scenario)
         self.scenario = scenario
         self.duration = float(scenario.simulation.duration if duration is None else duration)
         self.max_steps = int(max_steps)
-        self.loop = build(scenario, log=True)
-        self.plant = self.loop.plant
-        self.simulator = Simulator(self.loop.diagram)
+        self.runner = LoopRunner(scenario, backend, log=True,
+                                 expose=[("extraction", "attitude_reference")])
+        self.backend = self.runner.backend
+        self.loop = self.runner.loop
+        self.plant = self.runner.plant
+        self.simulator = Simulator(self.runner.diagram)
         configure_simulator(self.simulator, scenario.simulation)
         self.context = self.simulator.get_mutable_context()
-        self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)
-        self.extraction_context = self.loop.extraction.GetMyContextFromRoot(self.context)
-        self.reference_port = self.loop.extraction.GetOutputPort("attitude_reference")
+        self.reference_port = self.runner.output_port("extraction", "attitude_reference")
+        self.extraction_context = self.reference_port.get_system().GetMyContextFromRoot(
+            self.context)
         self.xbar = np.asarray(scenario.target_position, dtype=float)
         self.Rbar = hover_attitude(scenario)
         self.quaternion = self.plant.representation == "quaternion"
@@ -141,20 +145,14 @@ class SampleRunner:
         # of the previous sample, so a sample's result does not depend on its history.
         configure_simulator(self.simulator, self.scenario.simulation)
         self.context.SetTimeStateAndParametersFrom(self._context0)
-        for logger in self.loop.loggers.values():
+        for logger in self.runner.loggers.values():
             logger.FindMutableLog(self.context).Clear()
-        init = getattr(_simulate, "initialize_context", None)
-        if init is not None:
-            # What ``simulate.run`` does (noise seeds, estimator's initial estimate...)
-            # with this sample's initial condition, so a replay integrates the same run.
-            init(dataclasses.replace(self.scenario, initial=initial_condition(
-                ic, self.plant.representation)), self.loop, self.context)
-            if not np.array_equal(
-                    self.plant_context.get_continuous_state_vector().CopyToVector(),
-                    native_state):
-                raise AssertionError("initialize_context set a different plant state")
-        else:
-            self.plant_context.SetContinuousState(native_state)
+        # What ``simulate.run`` does (noise seeds, estimator's initial estimate...)
+        # with this sample's initial condition, so a replay integrates the same run.
+        self.runner.initialize(self.context, dataclasses.replace(
+            self.scenario, initial=initial_condition(ic, self.plant.representation)))
+        if not np.array_equal(self.runner.plant_state(self.context), native_state):
+            raise AssertionError("initialize_context set a different plant state")
         self.simulator.Initialize()
 
     def _reference_error(self, state):
@@ -189,7 +187,7 @@ class SampleRunner:
         try:
             for k in range(1, CHUNKS + 1):
                 self.simulator.AdvanceTo(T * k / CHUNKS)
-                s = self.plant_context.get_continuous_state_vector().CopyToVector()
+                s = self.runner.plant_state(self.context)
                 if not np.all(np.isfinite(s)):
                     raise FloatingPointError(
                         f"the state stopped being finite at t = {self.context.get_time():.6g} s")
@@ -199,7 +197,7 @@ class SampleRunner:
                         f"> {self.max_steps} by t = {self.context.get_time():.6g} s")
         except Exception as e:  # noqa: BLE001 - any failure of the run is a result
             error = f"{type(e).__name__}: {e}"
-        log = self.loop.loggers["state"].FindLog(self.context)
+        log = self.runner.loggers["state"].FindLog(self.context)
         t = np.array(log.sample_times())
         S = np.array(log.data()).T
         rec: Dict[str, Any] = {"index": int(ic["index"]), "error": error,

@@ -107,7 +107,9 @@ class LoopRunner:
             initialize_context(sc, self.loop, root_context)
             return
         cl = self.loop
-        rctx = cl.reference_diagram.CreateDefaultContext()
+        rctx = getattr(self, "_reference_context", None)
+        if rctx is None:      # a context of the plain loop, set up by its own helpers
+            rctx = self._reference_context = cl.reference_diagram.CreateDefaultContext()
         initialize_context(sc, cl.reference, rctx)
         cl.handle.seed_random_sources(root_context)
         cl.set_state_from(rctx, root_context)

@@ -44,7 +44,7 @@ def dominant_mode_perturbation(part, delay, size=1e-3):
 
 
 def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor=100.0,
-                       samples=400, direction=None):
+                       samples=400, direction=None, backend="compiled"):
     """Simulate the real loop (SampleAndHoldDelay with delay ``delay``) from hover
     perturbed by ``perturbation`` (m, rad, rad/s along fixed directions), or by
     ``direction`` ({subsystem name: state increment}, e.g.
@@ -52,22 +52,29 @@ def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor
 
     Returns (t, deviation, note): deviation the norm of (x - xbar, v, log(Rbar^T R),
     Omega), sampled ``samples`` times; stops early once it exceeds ``grow_factor``
-    times its start (``note`` says why a run stopped).
+    times its start (``note`` says why a run stopped).  ``backend``: the loop is set up
+    in a context of the plain diagram (its equilibrium, the perturbation) and, compiled,
+    run by :mod:`se3drake.compiled` from the same state.
     """
     from pydrake.systems.analysis import Simulator
     from ._system import SingularConfigurationError
     from .geometry import project_to_so3, so3_exp
-    from .simulate import build, configure_simulator
+    from .simulate import LoopRunner, configure_simulator
     from .stability import analysis_scenario, set_equilibrium
     from .vehicle_plant import project_attitude
     sc, _ = analysis_scenario(scenario)
     sc.sample_and_hold = copy.deepcopy(sc.sample_and_hold)
     sc.sample_and_hold.delay = float(delay)
-    loop = build(sc, log=False)
-    sim = Simulator(loop.diagram)
+    runner = LoopRunner(sc, backend, log=False)
+    sim = Simulator(runner.diagram)
     configure_simulator(sim, sc.simulation)
     ctx = sim.get_mutable_context()
-    eq = set_equilibrium(sc, loop, ctx)
+    if runner.backend == "compiled":
+        loop, diagram = runner.loop.reference, runner.loop.reference_diagram
+        setup = diagram.CreateDefaultContext()
+    else:
+        loop, diagram, setup = runner.loop, runner.diagram, ctx
+    eq = set_equilibrium(sc, loop, setup)
     plant = loop.plant
     x0, Rbar = eq["plant_state"], eq["rotation"]
     if direction is None:
@@ -75,11 +82,11 @@ def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor
         dp, da, dw = (e * v for v in _PERTURB)
         s0 = plant.make_state(x0[0:3] + dp, np.zeros(3), Rbar @ so3_exp(da), dw)
     else:
-        for sys in loop.diagram.GetSystems():
+        for sys in diagram.GetSystems():
             dx = direction.get(sys.get_name())
             if dx is None or sys is plant:
                 continue
-            sub = sys.GetMyMutableContextFromRoot(ctx)
+            sub = sys.GetMyMutableContextFromRoot(setup)
             xs = sub.get_continuous_state_vector().CopyToVector() + dx
             if sys is loop.estimator and xs.size == 12:
                 xs[0:9] = project_to_so3(xs[0:9].reshape(3, 3)).reshape(9)
@@ -87,8 +94,9 @@ def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor
         s0 = x0 + direction["plant"]
         att = slice(6, plant.num_states - 3)
         s0[att] = project_attitude(s0[att], plant.representation)
-    pctx = plant.GetMyContextFromRoot(ctx)
-    pctx.SetContinuousState(s0)
+    plant.GetMyContextFromRoot(setup).SetContinuousState(s0)
+    if runner.backend == "compiled":
+        runner.loop.set_state_from(setup, ctx)
     sim.Initialize()
     dev0 = _deviation(plant, s0, x0, Rbar)
     ts, devs = [0.0], [dev0]
@@ -100,7 +108,7 @@ def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor
         except (RuntimeError, SingularConfigurationError) as ex:
             note = f"stopped at t = {ctx.get_time():.4g} s: {str(ex)[:200]}"
             break
-        s = pctx.get_continuous_state_vector().CopyToVector()
+        s = runner.plant_state(ctx)
         if not np.all(np.isfinite(s)):
             note = f"state not finite at t = {t:.4g} s"
             break

@@ -65,7 +65,7 @@ from . import codegen
 from ._system import SingularConfigurationError, describe_state
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 BACKENDS = ("compiled", "diagram")
 
 
@@ -324,7 +324,8 @@ class CompiledLoopSystem(LeafSystem):
             guard = self.plan["guards"][f["guards"][rc - 1]]
             why = guard["message"].format(value=value)
             raise SingularConfigurationError(
-                f"{guard['system']} at t = {t:.6g} s: {why}; state = {describe_state(x)} "
+                f"{guard['system']} at t = {t:.6g} s: {why}; "
+                f"{self._block_inputs(guard['block'], context)}state = {describe_state(x)} "
                 "(compiled loop)")
         what = ("derivative of " + self.plan["state_names"][int(value)]
                 if name == "derivatives" and 0 <= value < self._n
@@ -332,6 +333,22 @@ class CompiledLoopSystem(LeafSystem):
         raise SingularConfigurationError(
             f"compiled loop at t = {t:.6g} s: the {what} is not finite; "
             f"state = {describe_state(x)}")
+
+    def _block_inputs(self, block, context):
+        """'port = [...]; ' for the inputs of a compiled block (for error messages)."""
+        rep = self.plan.get("guard_reports", {}).get(str(block))
+        if rep is None:
+            return ""
+        name = rep["function"]
+        for port, lo, hi in self._port_slots(self._fn[name]["inputs"]):
+            self._z[lo:hi] = port.Eval(context)
+        self.functions.call[name]()
+        y = self.functions.y[name]
+        text, i = "", 0
+        for port, size in rep["ports"]:
+            text += f"{port} = {describe_state(y[i:i + size])}; "
+            i += size
+        return text
 
     def _project(self, context, state):
         xc = state.get_mutable_continuous_state().get_mutable_vector()
@@ -531,6 +548,21 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
         f = function(f"output_{j}", out["nodes"])
         out["function"] = f["name"]
         functions.append(f)
+    # For the error message of a failed guard: the guarded block's inputs, unguarded.
+    reports = {}
+    for k in sorted({g["block"] for g in guards}):
+        nodes, ports = [], []
+        for p in range(systems[k].num_input_ports()):
+            src = conn.get((k, p))
+            if src is None:
+                continue
+            nn = (inputs[ext_input(*src)]["nodes"] if kept[src[0]] else output_nodes(*src))
+            ports.append([systems[k].get_input_port(p).get_name(), len(nn)])
+            nodes += nn
+        f = function(f"inputs_{k}", nodes)
+        f["guards"] = []
+        functions.append(f)
+        reports[str(k)] = {"function": f["name"], "ports": ports}
     spec = [(f["name"], f["outputs"],
              [(guards[i]["node"], guards[i]["minimum"]) for i in f["guards"]])
             for f in functions]
@@ -546,6 +578,7 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
         "functions": [{k: v for k, v in f.items() if k != "outputs"} | {
             "outputs": list(range(len(f["outputs"])))} for f in functions],
         "guards": [{k: v for k, v in g.items() if k != "node"} for g in guards],
+        "guard_reports": reports,
         "projections": projections,
         "operations": prog.num_operations(),
         "trace_s": time.perf_counter() - t0,

@@ -84,7 +84,7 @@ def test_old_scenarios_unchanged_bit_for_bit():
     as the plain builder (no random source) and gives identical numbers."""
     sc = load_scenario(THESIS / "fig5_2_rotation_upside_down.yaml")
     assert sc.estimator is None and sc.sensors is None and sc.disturbance is None
-    res = run(sc, duration=2.0, progress=False)
+    res = run(sc, duration=2.0, progress=False, backend="diagram")
     assert not any(isinstance(x, RandomSource) for x in res.loop.diagram.GetSystems())
     plant = s.VehiclePlant(mass=2.0, inertia=np.diag([1.2416] * 3))
     loop = s.build_position_loop(plant, sc.translational, sc.extraction, sc.tracker)

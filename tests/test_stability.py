@@ -104,7 +104,18 @@ def test_committed_stability_reports_are_current(path):
 
     a = np.array(sorted(old["eigenvalues"], key=key))
     b = np.array(sorted(new["eigenvalues"], key=key))
-    assert a.shape == b.shape and np.max(np.abs(a - b)) < 1e-6
+    assert a.shape == b.shape
+    za, zb = a[:, 0] + 1j * a[:, 1], b[:, 0] + 1j * b[:, 1]
+    # A repeated eigenvalue of a defective matrix (the filter's double pole at -1 per
+    # axis: s^2 + k_P s + k_I) moves by sqrt(round-off): its copies may split by 4e-4
+    # between machines (seen here).  The mean of such a cluster is well conditioned:
+    # compare clusters by their means, and the others one by one.
+    clustered = np.array([np.sum(np.abs(za - z) < 1e-3) > 1 for z in za])
+    assert np.max(np.abs(za[~clustered] - zb[~clustered]), initial=0.0) < 1e-6
+    for z in za[clustered]:
+        near_a, near_b = za[np.abs(za - z) < 2e-3], zb[np.abs(zb - z) < 2e-3]
+        assert len(near_a) == len(near_b)
+        assert abs(near_a.mean() - near_b.mean()) < 1e-6
     assert len(old["spurious_eigenvalues"]) == len(new["spurious_eigenvalues"])
 
 

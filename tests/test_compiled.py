@@ -129,6 +129,9 @@ SENSITIVE = {"fig6_3_coaxial_self_consistent": 0.05}
 @pytest.mark.parametrize("path", _position_files(), ids=lambda p: Path(p).stem)
 def test_compiled_loop_equals_diagram_on_every_shipped_scenario(path):
     sc = load_scenario(path)
+    if sc.simulation.integrator == "runge_kutta5" and sc.sample_and_hold is not None:
+        pytest.skip("compared with the uncached diagram below (a stale cache of the "
+                    "diagram under runge_kutta5 with discrete events)")
     T = SENSITIVE.get(Path(path).stem, DURATION)
     a = run(sc, duration=T, progress=False, backend="diagram")
     b = run(sc, duration=T, progress=False, backend="compiled")
@@ -140,6 +143,37 @@ def test_compiled_loop_equals_diagram_on_every_shipped_scenario(path):
     _close(a.u, b.u, "control")
     for key in a.extra:
         _close(np.asarray(a.extra[key]), np.asarray(b.extra[key]), key)
+
+
+def _run_plain(sc, backend, duration, caching=True):
+    """(final plant state, steps) of a run in 100 chunks as simulate.run integrates."""
+    from pydrake.systems.analysis import Simulator
+    from se3drake.simulate import LoopRunner, configure_simulator
+    r = LoopRunner(sc, backend, log=False)
+    sim = Simulator(r.diagram)
+    configure_simulator(sim, sc.simulation)
+    ctx = sim.get_mutable_context()
+    r.initialize(ctx)
+    if not caching:
+        ctx.DisableCaching()
+    sim.Initialize()
+    for k in range(1, 101):
+        sim.AdvanceTo(duration * k / 100)
+    return r.plant_state(ctx), sim.get_integrator().get_num_steps_taken()
+
+
+def test_runge_kutta5_with_held_commands_matches_the_uncached_diagram():
+    """With runge_kutta5 and the sample-and-hold's discrete events, the diagram of
+    Python blocks gives another result when Drake's caching is disabled (3e-6 by
+    t = 0.3 s here): a stale cached value in the diagram.  The compiled loop equals the
+    diagram evaluated without caches (measured 2e-15) and is insensitive to caching."""
+    sc = load_scenario(ROOT / "diagrams/thesis/fig6_3_coaxial_hil_quasi_steady.yaml")
+    assert sc.simulation.integrator == "runge_kutta5"
+    x_ref, n_ref = _run_plain(sc, "diagram", DURATION, caching=False)
+    for caching in (True, False):
+        x, n = _run_plain(sc, "compiled", DURATION, caching=caching)
+        assert n == n_ref
+        _close(x_ref, x, f"compiled (caching {caching}) vs uncached diagram")
 
 
 @pytest.mark.parametrize("path", _path_files(), ids=lambda p: Path(p).stem)

@@ -29,6 +29,22 @@ The protocol of an actuator model (checked for every model by ``tests/test_actua
         # the controller's inverse: the command realising u_d; ``clipped`` (one 0/1
         # per command) marks commands clipped to the actuator's limits.
 
+Optional, for a model whose fast actuator dynamics are replaced by their steady state
+(the coaxial helicopter's ``rotor_model: quasi_steady``)::
+
+    algebraic_state_names: tuple[str, ...]   # entries of state_names that are not
+        # integrated but follow algebraically from the command (default: none)
+    complete_state(command, integrated_state, vehicle) -> state
+        # the state in state_names order from the integrated entries
+
+``state`` everywhere above is then still the whole vector named by ``state_names``
+(what the ``actuator_state`` port reports, the CSV columns, ``equilibrium_state``,
+``initial.actuator_state``), so every consumer keeps its layout; ``derivatives``
+returns the derivatives of the integrated entries only, and ``allocate`` must not read
+``state`` (the algebraic entries depend on the command: reading them would close an
+algebraic loop), so the :class:`Allocation` declares its outputs independent of its
+``actuator_state`` input.
+
 ``vehicle`` is a :class:`VehicleSignals` (x, v, R, Omega).  Every function is
 written with numpy on the scalar type it is given (float, AutoDiffXd), so the
 LeafSystems below convert and Drake's ``Linearize`` differentiates through them.
@@ -84,6 +100,11 @@ def hover_control(mass, gravity=STANDARD_GRAVITY):
     return np.array([mass * gravity, 0.0, 0.0, 0.0])
 
 
+def algebraic_state_names(model):
+    """The model's ``algebraic_state_names`` (optional protocol member; default ())."""
+    return tuple(getattr(model, "algebraic_state_names", ()))
+
+
 def check_model(model):
     """Check a model against the protocol (names, sizes); returns the checked model."""
     for attr in ("command_names", "state_names", "check", "equilibrium_state",
@@ -91,7 +112,15 @@ def check_model(model):
         if not hasattr(model, attr):
             raise TypeError(f"{type(model).__name__} is not an actuator model: it lacks "
                             f"{attr!r} (see se3drake.actuator)")
-    return model.check()
+    checked = model.check()
+    alg = algebraic_state_names(checked)
+    if alg:
+        unknown = [n for n in alg if n not in checked.state_names]
+        if unknown or not hasattr(checked, "complete_state"):
+            raise TypeError(f"{type(model).__name__}: algebraic_state_names {alg} must name "
+                            "entries of state_names and the model needs complete_state "
+                            "(see se3drake.actuator)")
+    return checked
 
 
 def _calc_wrench(model, command, state, vehicle):
@@ -111,7 +140,9 @@ def Actuator_(T):
         Ports: ``command`` (the model's ``command_names``), ``translational_state``
         (x, v) and ``rotational_state`` (R row-major, Omega) of the plant; outputs
         ``control`` u (4) for the plant's ``control`` input, ``wrench`` (force in I,
-        torque in B; 6) for its ``disturbance`` input, and ``actuator_state``.
+        torque in B; 6) for its ``disturbance`` input, and ``actuator_state`` (all of
+        ``state_names``; with ``algebraic_state_names`` the continuous state holds only
+        the other entries and the port completes it from the command).
 
         .. pydrake_system::
 
@@ -131,28 +162,37 @@ def Actuator_(T):
             self.model = check_model(model)
             self.n_command = len(model.command_names)
             self.n_state = len(model.state_names)
+            alg = algebraic_state_names(model)
+            self.algebraic = bool(alg)
+            #: indices in state_names of the integrated (continuous) states.
+            self.integrated = [i for i, n in enumerate(model.state_names) if n not in alg]
+            self.n_integrated = len(self.integrated)
             self.command_port = self.DeclareVectorInputPort("command", self.n_command)
             self.translational_port = self.DeclareVectorInputPort("translational_state", 6)
             self.rotational_port = self.DeclareVectorInputPort("rotational_state", 12)
-            if self.n_state:
+            if self.n_integrated:
                 # Zero until set (simulate.initialize_context sets equilibrium_state(u0)).
-                self.DeclareContinuousState(self.n_state)
+                self.DeclareContinuousState(self.n_integrated)
             self.DeclareVectorOutputPort("control", 4, self._calc_control,
                                          prerequisites_of_calc={self.all_sources_ticket()})
             self.DeclareVectorOutputPort("wrench", 6, self._calc_wrench,
                                          prerequisites_of_calc={self.all_sources_ticket()})
-            self.DeclareVectorOutputPort("actuator_state", self.n_state, self._calc_state,
-                                         prerequisites_of_calc={self.all_state_ticket()})
+            self.DeclareVectorOutputPort(
+                "actuator_state", self.n_state, self._calc_state,
+                prerequisites_of_calc={self.all_sources_ticket() if self.algebraic
+                                       else self.all_state_ticket()})
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.model, converter=converter)
 
         def _inputs(self, context):
             c = self.command_port.Eval(context)
-            s = (context.get_continuous_state_vector().CopyToVector() if self.n_state
+            s = (context.get_continuous_state_vector().CopyToVector() if self.n_integrated
                  else np.zeros(0))
             veh = vehicle_signals(self.translational_port.Eval(context),
                                   self.rotational_port.Eval(context))
+            if self.algebraic:
+                s = self.model.complete_state(c, s, veh)
             return c, s, veh
 
         def _all(self, context):
@@ -165,16 +205,25 @@ def Actuator_(T):
             output.SetFromVector(self._all(context)[4:10])
 
         def _calc_state(self, context, output):
-            if self.n_state:
+            if self.algebraic:
+                output.SetFromVector(self._inputs(context)[1])
+            elif self.n_state:
                 output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
 
         def DoCalcTimeDerivatives(self, context, derivatives):
-            if self.n_state:
+            if self.n_integrated:
                 derivatives.get_mutable_vector().SetFromVector(
                     self.model.derivatives(*self._inputs(context)))
 
         def set_actuator_state(self, context, state):
-            context.SetContinuousState(np.asarray(state, dtype=float))
+            """Set the actuator state from a vector in ``state_names`` order (the
+            algebraic entries, if any, are not states: their values are ignored)."""
+            state = np.asarray(state, dtype=float)
+            if state.shape != (self.n_state,):
+                raise ValueError(f"actuator state must have {self.n_state} entries "
+                                 f"({', '.join(self.model.state_names)}), got {state.shape}")
+            if self.n_integrated:
+                context.SetContinuousState(state[self.integrated])
 
     return Impl
 
@@ -192,7 +241,8 @@ def Allocation_(T):
             model: an actuator model (see the module doc); its ``allocate``.
 
         Ports: ``control`` u_d (4, the tracker's output), ``actuator_state`` (rotor
-        speeds, ... for speed loops), ``translational_state``, ``rotational_state``;
+        speeds, ... for speed loops; not read when the model has algebraic states),
+        ``translational_state``, ``rotational_state``;
         outputs ``command`` and ``clipped`` (one 0/1 per command: clipped to a limit).
 
         .. pydrake_system::
@@ -217,16 +267,25 @@ def Allocation_(T):
             self.state_port = self.DeclareVectorInputPort("actuator_state", self.n_state)
             self.translational_port = self.DeclareVectorInputPort("translational_state", 6)
             self.rotational_port = self.DeclareVectorInputPort("rotational_state", 12)
+            # A model with algebraic states does not read them (module doc): the outputs
+            # do not depend on actuator_state, which breaks the loop through the Actuator.
+            self.reads_state = not algebraic_state_names(model)
+            tickets = ({self.all_input_ports_ticket()} if self.reads_state else
+                       {p.ticket() for p in (self.control_port, self.translational_port,
+                                             self.rotational_port)})
             self.DeclareVectorOutputPort("command", self.n_command, self._calc_command,
-                                         prerequisites_of_calc={self.all_input_ports_ticket()})
+                                         prerequisites_of_calc=tickets)
             self.DeclareVectorOutputPort("clipped", self.n_command, self._calc_clipped,
-                                         prerequisites_of_calc={self.all_input_ports_ticket()})
+                                         prerequisites_of_calc=tickets)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.model, converter=converter)
 
         def _allocate(self, context):
-            s = self.state_port.Eval(context) if self.n_state else np.zeros(0)
+            if not self.reads_state:     # not read by the model (NaN shows it if it were)
+                s = np.full(self.n_state, np.nan)
+            else:
+                s = self.state_port.Eval(context) if self.n_state else np.zeros(0)
             veh = vehicle_signals(self.translational_port.Eval(context),
                                   self.rotational_port.Eval(context))
             return self.model.allocate(self.control_port.Eval(context), s, veh)

@@ -40,6 +40,41 @@ Section 6.1), off by default:
   about the centre of mass is ``(p_m - c) x F_r``.  F_r is internal, so the centre of
   mass's motion (the plant's x, v) is unchanged.
 
+*Quasi-steady rotors* (``rotor_model: quasi_steady``; default ``full``).  The speed
+loop closed by :meth:`~CoaxialHelicopter.allocate` linearises to
+``J_rz d(dOmega)/dt = -(K5 + 2 b Omega) dOmega``: a pole at ``-(0.1 + 0.07)/4e-5 =
+-4250 1/s`` at hover, which makes the Chapter 6 loop stiff.  The quasi-steady option
+replaces each rotor's speed by the stable steady state of its law for the applied
+motor torque, ``tau_i = b Omega_i^2``:
+
+    Omega_i = sqrt(max(tau_i, 0) / b)
+
+(speeds are magnitudes, ``Omega_i >= 0``; a motor torque <= 0 has no steady state with
+a turning rotor and gives ``Omega_i = 0``, as the allocation's clip of tau_i to
+``[0, max_motor_torque]`` does).  Thrust, yaw reaction and gyroscopic momentum are then
+the full model's formulas at those speeds (so at a rotor equilibrium the two models
+give the same wrench).  On the controller side the speed loop
+``tau_i = b Omegabar_i^2 - K5 (Omega_i - Omegabar_i)`` with ``Omega_i = sqrt(tau_i/b)`` is
+an algebraic equation in tau_i whose unique solution (the right side decreases in
+tau_i, the left increases) is ``tau_i = clip(b Omegabar_i^2, 0, max_motor_torque)``:
+the K5 term vanishes there, and the allocation applies that solution directly.  That
+is what breaks the algebraic loop actuator_state -> allocation -> command ->
+actuator_state that Drake would refuse: the allocation does not read the rotor speeds.
+
+How the speeds stay visible.  ``state_names`` keeps ``Omega_t, Omega_b`` (then the
+servo states), so the ``actuator_state`` port, the ``trajectory.csv`` columns
+``Omega_t, Omega_b``, the summary's ``final_actuator_state``, the actuator-state plot,
+``equilibrium_state`` and ``initial.actuator_state`` keep their layout; the model lists
+them in ``algebraic_state_names`` (the protocol's optional member, see
+:mod:`se3drake.actuator`): the Actuator then integrates only the other entries (the
+servo's, with ``reaction_force``; none otherwise) and reports the speeds as derived
+signals computed by :meth:`~CoaxialHelicopter.complete_state` from the command.
+This was chosen over dropping the speeds from ``state_names`` (the CSV columns and
+every consumer of ``state_names`` would change) and over a second output port (two
+layouts of "the actuator state" for the allocation, the loggers and the plots).
+Values given for ``Omega_t, Omega_b`` in ``initial.actuator_state`` are ignored with
+quasi-steady rotors (the speeds follow the command from t = 0).
+
 Controller side (Section 6.1's physical-input laws: :meth:`CoaxialHelicopter.allocate`)
 -----------------------------------------------------------------------------------------
 From the tracker's u_d = (|T_d|, tau_1, tau_2, tau_3):
@@ -72,13 +107,22 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .geometry import STANDARD_GRAVITY, cross
+from pydrake.symbolic import Expression
+
+from .satellite import clip_scalar, flag_or
 
 BODY_MASS = 2.0306      # kg, Table 6.1
 MOVING_MASS = 0.5       # kg, Table 6.1
+#: values of ``CoaxialHelicopter.rotor_model``.
+ROTOR_MODELS = ("full", "quasi_steady")
 
 
 def _clip(x, lo, hi):
-    """(clipped value, 1.0 if clipped) for float and AutoDiffXd (branches on the value)."""
+    """(clipped value, 1.0 if clipped) for float and AutoDiffXd (branches on the value);
+    a symbolic Expression gets min/max and an if-then-else flag (so the allocation
+    converts to Expression and compiles: :func:`~se3drake.satellite.clip_scalar`)."""
+    if isinstance(x, Expression):
+        return clip_scalar(x, lo, hi)
     v = x.value() if hasattr(x, "value") else float(x)
     if v < lo:
         return x * 0.0 + lo, 1.0
@@ -104,6 +148,9 @@ class CoaxialHelicopter:
         servo_frequency, servo_damping: the moving-mass servo (reaction_force only).
         mass_plane_offset: z_m (m), height of the moving mass's plane below the
             centre of mass (z down; reaction_force only; our choice, not in the thesis).
+        rotor_model: ``full`` (rotor speeds are states, ``J_rz dOmega/dt = tau - b
+            Omega^2``) or ``quasi_steady`` (``Omega = sqrt(max(tau, 0)/b)``, reported as
+            derived signals under the same names; module doc).
     """
     body_mass: float = BODY_MASS
     moving_mass: float = MOVING_MASS
@@ -119,6 +166,7 @@ class CoaxialHelicopter:
     servo_frequency: float = 100.0
     servo_damping: float = 1.0
     mass_plane_offset: float = 0.05
+    rotor_model: str = "full"
 
     command_names = ("rx", "ry", "tau_t", "tau_b")
 
@@ -127,6 +175,11 @@ class CoaxialHelicopter:
         base = ("Omega_t", "Omega_b")
         return base + (("rx_servo", "ry_servo", "rx_servo_dot", "ry_servo_dot")
                        if self.reaction_force else ())
+
+    @property
+    def algebraic_state_names(self):
+        """Entries of ``state_names`` not integrated: the rotor speeds when quasi-steady."""
+        return ("Omega_t", "Omega_b") if self.rotor_model == "quasi_steady" else ()
 
     @property
     def total_mass(self):
@@ -146,6 +199,10 @@ class CoaxialHelicopter:
         if self.moving_mass_law not in ("self_consistent", "printed"):
             raise ValueError("CoaxialHelicopter.moving_mass_law must be 'self_consistent' or "
                              f"'printed', got {self.moving_mass_law!r}")
+        if self.rotor_model not in ROTOR_MODELS:
+            raise ValueError("CoaxialHelicopter.rotor_model must be one of "
+                             f"{', '.join(repr(m) for m in ROTOR_MODELS)}, got "
+                             f"{self.rotor_model!r}")
         return self
 
     # -- steady state ------------------------------------------------------------
@@ -171,11 +228,43 @@ class CoaxialHelicopter:
             s += [-k * u[2] / u[0], k * u[1] / u[0], 0.0, 0.0]
         return np.array(s, dtype=float)
 
+    # -- quasi-steady rotors --------------------------------------------------------
+    def quasi_steady_speeds(self, command):
+        """(Omega_t, Omega_b) = sqrt(max(tau, 0) / b) for the motor torques of ``command``:
+        the stable zero of ``tau - b Omega^2`` (any scalar type; the flag of
+        :func:`~se3drake.satellite.clip_scalar` zeroes a torque <= 0 without the NaN
+        derivative of sqrt at 0)."""
+        b = self.drag_coefficient
+        out = []
+        # (Drake's DiagramBuilder.Build() probes the outputs with NaN inputs once.)
+        with np.errstate(invalid="ignore"):
+            for tau in (command[2], command[3]):
+                _, below = clip_scalar(tau, 0.0, np.inf)
+                out.append((1.0 - below) * np.sqrt(np.abs(tau) / b))
+        return tuple(out)
+
+    def complete_state(self, command, integrated_state, vehicle):
+        """The state in ``state_names`` order from the integrated entries (the servo's,
+        or none) and the quasi-steady rotor speeds of ``command`` (protocol member of
+        models with ``algebraic_state_names``)."""
+        wt, wb = self.quasi_steady_speeds(command)
+        return np.array([wt, wb] + list(integrated_state))
+
+    def _rotor_state(self, command, state):
+        """(Omega_t, Omega_b) the physics sees: states, or quasi-steady from the command."""
+        if self.rotor_model == "quasi_steady":
+            return self.quasi_steady_speeds(command)
+        return state[0], state[1]
+
     # -- physics -----------------------------------------------------------------
     def derivatives(self, command, state, vehicle):
+        """d/dt of the integrated states: (Omega_t, Omega_b) with full rotors, then the
+        servo's with ``reaction_force``; quasi-steady rotors contribute none."""
         b, J = self.drag_coefficient, self.rotor_inertia
-        wt, wb = state[0], state[1]
-        d = [(command[2] - b * wt * wt) / J, (command[3] - b * wb * wb) / J]
+        d = []
+        if self.rotor_model == "full":
+            wt, wb = state[0], state[1]
+            d += [(command[2] - b * wt * wt) / J, (command[3] - b * wb * wb) / J]
         if self.reaction_force:
             a = self._servo_acceleration(command, state)
             d += [state[4], state[5], a[0], a[1]]
@@ -188,7 +277,7 @@ class CoaxialHelicopter:
 
     def wrench(self, command, state, vehicle):
         g = self.thrust_coefficient
-        wt, wb = state[0], state[1]
+        wt, wb = self._rotor_state(command, state)
         u1 = g * (wt * wt + wb * wb)
         if self.reaction_force:
             rx, ry = state[2], state[3]
@@ -206,7 +295,7 @@ class CoaxialHelicopter:
         return u, np.array([z, z, z]), torque
 
     def _full_model_torque(self, command, state, vehicle, rx, ry, mu, z):
-        wt, wb = state[0], state[1]
+        wt, wb = self._rotor_state(command, state)
         torque = np.array([z, z, z])
         if self.rotor_gyroscopic:
             h = np.array([z, z, self.rotor_inertia * (wt - wb)])
@@ -220,6 +309,8 @@ class CoaxialHelicopter:
 
     # -- controller side (Section 6.1) ----------------------------------------------
     def allocate(self, u_d, state, vehicle):
+        """Section 6.1's laws (module doc); with quasi-steady rotors ``state`` is not
+        read (the speed loop's algebraic solution ``tau_i = b Omegabar_i^2`` is applied)."""
         g, b = self.thrust_coefficient, self.drag_coefficient
         u1 = u_d[0]
         k = self.displacement_gain()
@@ -228,10 +319,14 @@ class CoaxialHelicopter:
         sq_t, ct = _clip(0.5 * (u1 / g - u_d[3] / b), 0.0, np.inf)
         sq_b, cb = _clip(0.5 * (u1 / g + u_d[3] / b), 0.0, np.inf)
         wt_ref, wb_ref = np.sqrt(sq_t), np.sqrt(sq_b)
-        tau_t, ct2 = _clip(b * sq_t - self.K5 * (state[0] - wt_ref), 0.0, self.max_motor_torque)
-        tau_b, cb2 = _clip(b * sq_b - self.K5 * (state[1] - wb_ref), 0.0, self.max_motor_torque)
+        if self.rotor_model == "full":
+            fb_t, fb_b = self.K5 * (state[0] - wt_ref), self.K5 * (state[1] - wb_ref)
+        else:   # quasi-steady: the speed loop's algebraic solution, Omega = Omegabar
+            fb_t = fb_b = 0.0
+        tau_t, ct2 = _clip(b * sq_t - fb_t, 0.0, self.max_motor_torque)
+        tau_b, cb2 = _clip(b * sq_b - fb_b, 0.0, self.max_motor_torque)
         return (np.array([rx, ry, tau_t, tau_b]),
-                np.array([cx, cy, max(ct, ct2), max(cb, cb2)]))
+                np.array([cx, cy, flag_or(ct, ct2), flag_or(cb, cb2)]))
 
     def rotor_references(self, u_d):
         """(Omegabar_t, Omegabar_b) of Section 6.1 for u_d = (|T_d|, tau)."""

@@ -299,7 +299,7 @@ def set_equilibrium(scenario: Scenario, loop, context):
     act = getattr(loop, "actuator", None)
     if act is not None and act.n_state:
         s0 = np.asarray(act.model.equilibrium_state(hover_control_of(plant)), dtype=float)
-        act.GetMyContextFromRoot(context).SetContinuousState(s0)
+        act.set_actuator_state(act.GetMyContextFromRoot(context), s0)
         info["actuator_state"] = s0
     est = loop.estimator
     if est is not None and hasattr(est, "set_estimate"):

@@ -381,6 +381,17 @@ def chapter3(figures_dir=None, stream=sys.stderr):
 
 CHAPTER6 = ("fig6_3_coaxial_hil", "fig6_3_coaxial_self_consistent",
             "fig6_4_coaxial_hil_filter")
+#: the printed-law run with quasi-steady rotors (a modelling choice, issue 10).
+QUASI_STEADY = "fig6_3_coaxial_hil_quasi_steady"
+
+
+def quasi_steady_comparison(full, quasi):
+    """Max |x_full - x_quasi| over common times (both runs log every 0.01 s), and when."""
+    t = full.t[full.t <= quasi.t[-1]]
+    xq = np.column_stack([np.interp(t, quasi.t, quasi.x[:, i]) for i in range(3)])
+    d = np.linalg.norm(full.x[:len(t)] - xq, axis=1)
+    k = int(np.argmax(d))
+    return {"max_position_difference_m": float(d[k]), "at_s": float(t[k])}
 
 
 def chapter6_measures(res, window=20.0):
@@ -458,12 +469,15 @@ def _chapter6_margins():
 
 def chapter6(figures_dir=None, stream=sys.stderr):
     """Section 6.3's hardware-in-the-loop run against ours: markdown lines."""
-    meas = {}
-    for name in CHAPTER6:
+    meas, runs = {}, {}
+    for name in CHAPTER6 + (QUASI_STEADY,):
         stream.write(f"reproduce: {name}\n")
         sc = load_scenario(_scenario_path(name))
         res = run(sc, progress=False)
         meas[name] = chapter6_measures(res)
+        runs[name] = res
+        if name == QUASI_STEADY:
+            continue
         if figures_dir is not None:
             from .plots import plot_actuators, plot_position_run
             d = Path(figures_dir) / name
@@ -554,13 +568,31 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         + "), so no constant attitude bias is "
         "left to hold the vehicle off its target | " + fc + " |", "",
     ] + _chapter6_margins() + [
-        f"Wall time: {h['wall_time_s']:.1f} s ({h['steps']} steps) for the 60 s printed-law "
-        f"run (radau3), {c['wall_time_s']:.1f} s ({c['steps']} steps) for the "
+        f"Wall time (compiled backend): {h['wall_time_s']:.1f} s ({h['steps']} steps) for the "
+        f"60 s printed-law run (radau3), {c['wall_time_s']:.1f} s ({c['steps']} steps) for the "
         f"{c['duration_s']:g} s self-consistent run (runge_kutta3), {f['wall_time_s']:.1f} s "
         f"({f['steps']} steps) for the 60 s run with sensors and filter (runge_kutta3: noise "
         "events every 10 ms). The rotor speed loop "
         "(pole near -(K5 + 2 b Omega)/J_rz = -4250 1/s with our constants) makes the loop "
         "stiff, which is why the stable run uses the implicit radau3.", ""]
+    q, qc = meas[QUASI_STEADY], quasi_steady_comparison(runs[CHAPTER6[0]], runs[QUASI_STEADY])
+    xq = q["final_position_m"]
+    lines += [
+        "### Quasi-steady rotors (a modelling choice)", "",
+        "`rotor_model: quasi_steady` replaces each rotor's speed by the steady state of its "
+        "law for the applied torque, Omega = sqrt(max(tau, 0)/b), and the speed loop by its "
+        "algebraic solution (`se3drake/coaxial_helicopter.py`): the -4250 1/s pole is gone "
+        "and an explicit integrator is efficient again.", "",
+        "| run | integrator | steps | wall s | final position (m) | max position difference "
+        "to the full rotor model | command |", "|---|---|---|---|---|---|---|",
+        f"| full rotor model (printed law) | radau3 | {h['steps']} | {h['wall_time_s']:.1f} | "
+        f"({x[0]:.4f}, {x[1]:.4f}, {x[2]:.4f}) | | {hc} |",
+        f"| quasi-steady rotors | runge_kutta5 | {q['steps']} | {q['wall_time_s']:.1f} | "
+        f"({xq[0]:.4f}, {xq[1]:.4f}, {xq[2]:.4f}) | {qc['max_position_difference_m']:.2g} m "
+        f"(at t = {qc['at_s']:.2f} s) | `se3drake simulate diagrams/thesis/{QUASI_STEADY}.yaml` |",
+        "", "The difference includes both runs' integration error at accuracy 1e-4 (mostly "
+        "radau3's); `tests/test_quasi_steady_rotors.py` bounds the models' own difference "
+        "with both integrated tightly.", ""]
     if figures_dir is not None:
         rel = Path(figures_dir).relative_to(ROOT / "analysis")
         for name in CHAPTER6:

@@ -17,7 +17,6 @@ generated C function's own time and what Drake's Python dispatch adds, and
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import tempfile
 import time
@@ -26,7 +25,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from .benchmark import FusedLoop, FusedSystem, SCENARIOS, scenario_file
+from .benchmark import SCENARIOS, FusedLoop, FusedSystem, Timing, scenario_file
 from .scenario import load_scenario
 from .simulate import LoopRunner, configure_simulator
 
@@ -38,24 +37,6 @@ ROWS = [(name, 20.0, "Chapter 5") for name in SCENARIOS] + [
     ("fig6_4_coaxial_hil_filter", 5.0, "Chapter 6 with sensors and filter"),
     ("fig3_4_path_circle_alpha3", 20.0, "path following (Chapter 3)"),
 ]
-
-
-@dataclasses.dataclass
-class Run:
-    kind: str
-    duration: float
-    wall_s: float
-    steps: int
-    evals: int
-    final_state: np.ndarray
-
-    @property
-    def realtime_factor(self):
-        return self.duration / self.wall_s
-
-    @property
-    def us_per_eval(self):
-        return 1e6 * self.wall_s / max(self.evals, 1)
 
 
 def _is_path(name):
@@ -112,19 +93,19 @@ def _settings(name):
     return load_scenario(scenario_file(name)).simulation
 
 
-def timed(setup, settings, duration, kind) -> Run:
+def timed(setup, settings, duration, kind) -> Timing:
     system, set_state, get_state = setup
     sim = Simulator(system)
     configure_simulator(sim, settings)
     ctx = sim.get_mutable_context()
     set_state(ctx)
     sim.Initialize()
-    w0 = time.perf_counter()
+    w0, c0 = time.perf_counter(), time.process_time()
     sim.AdvanceTo(duration)
-    wall = time.perf_counter() - w0
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     integ = sim.get_integrator()
-    return Run(kind, duration, wall, integ.get_num_steps_taken(),
-               integ.get_num_derivative_evaluations(), np.asarray(get_state(ctx)))
+    return Timing(kind, settings.accuracy, duration, wall, cpu, integ.get_num_steps_taken(),
+                  integ.get_num_derivative_evaluations(), np.asarray(get_state(ctx)))
 
 
 def compare_row(name, duration, repeats=3) -> Dict[str, Any]:
@@ -132,7 +113,7 @@ def compare_row(name, duration, repeats=3) -> Dict[str, Any]:
     kinds = ["diagram", "compiled"] + (["fused"] if name in SCENARIOS else [])
     setups = {k: _setup(name, k) for k in kinds}
     settings = _settings(name)
-    best: Dict[str, Run] = {}
+    best: Dict[str, Timing] = {}
     for _ in range(max(1, repeats)):
         for k in kinds:
             r = timed(setups[k], settings, duration, k)

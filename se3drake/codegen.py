@@ -231,9 +231,22 @@ def _pow_c(a, b, nodes, name):
     return f"pow({a}, {name(b)})"
 
 
-def _expr_c(node, name, nodes):
+#: per language: n-ary joiners, templates (a, b, c: operand texts), boolean coercion.
+_SYNTAX = {
+    "c": {"ite": "({a} != 0.0) ? {b} : {c}", "not": "(double)!({a} != 0.0)",
+          "logic": "(double)(({a} != 0.0) {op} ({b} != 0.0))", "compare": "(double)({a} {op} {b})",
+          "ops": _BINARY_C},
+    "py": {"ite": "({b} if {a} else {c})", "not": "float(not {a})",
+           "logic": "float(bool({a}) {op} bool({b}))", "compare": "float({a} {op} {b})",
+           "ops": _BINARY_PY},
+}
+
+
+def _expr(node, name, nodes, lang):
+    """The right-hand side of one operation in C (``lang="c"``) or Python (``"py"``)."""
     op, args = node[0], node[1:]
     a = [name(i) for i in args]
+    syn = _SYNTAX[lang]
     if op == "add":
         return " + ".join(a)
     if op == "mul":
@@ -241,41 +254,17 @@ def _expr_c(node, name, nodes):
     if op == "div":
         return f"{a[0]} / {a[1]}"
     if op == "pow":
-        return _pow_c(a[0], args[1], nodes, name)
+        return _pow_c(a[0], args[1], nodes, name) if lang == "c" else f"_pow({a[0]}, {a[1]})"
     if op in ("atan2", "fmin", "fmax"):
         return f"{op}({a[0]}, {a[1]})"
     if op == "ite":
-        return f"({a[0]} != 0.0) ? {a[1]} : {a[2]}"
+        return syn["ite"].format(a=a[0], b=a[1], c=a[2])
     if op == "not":
-        return f"(double)!({a[0]} != 0.0)"
-    if op in _BINARY_C:
-        if op in ("and", "or"):
-            return f"(double)(({a[0]} != 0.0) {_BINARY_C[op]} ({a[1]} != 0.0))"
-        return f"(double)({a[0]} {_BINARY_C[op]} {a[1]})"
-    return f"{op}({a[0]})"
-
-
-def _expr_py(node, name, nodes):
-    op, args = node[0], node[1:]
-    a = [name(i) for i in args]
-    if op == "add":
-        return " + ".join(a)
-    if op == "mul":
-        return " * ".join(a)
-    if op == "div":
-        return f"{a[0]} / {a[1]}"
-    if op == "pow":
-        return f"_pow({a[0]}, {a[1]})"
-    if op in ("atan2", "fmin", "fmax"):
-        return f"{op}({a[0]}, {a[1]})"
-    if op == "ite":
-        return f"({a[1]} if {a[0]} else {a[2]})"
-    if op == "not":
-        return f"float(not {a[0]})"
+        return syn["not"].format(a=a[0])
     if op in ("and", "or"):
-        return f"float(bool({a[0]}) {_BINARY_PY[op]} bool({a[1]}))"
-    if op in _BINARY_PY:
-        return f"float({a[0]} {_BINARY_PY[op]} {a[1]})"
+        return syn["logic"].format(a=a[0], b=a[1], op=syn["ops"][op])
+    if op in syn["ops"]:
+        return syn["compare"].format(a=a[0], b=a[1], op=syn["ops"][op])
     return f"{op}({a[0]})"
 
 
@@ -310,7 +299,7 @@ def emit_c(program, functions):
         for seq, check in ((gcone, True), (rest, False)):
             for i in seq:
                 if nodes[i][0] not in ("in", "const"):
-                    body.append(f"  const double t{i} = {_expr_c(nodes[i], name, nodes)};")
+                    body.append(f"  const double t{i} = {_expr(nodes[i], name, nodes, 'c')};")
             if check:
                 for k, (gnode, minimum) in enumerate(guards):
                     v = name(gnode)
@@ -401,7 +390,7 @@ def emit_python(program, functions):
         for seq, check in ((gcone, True), (rest, False)):
             for i in seq:
                 if nodes[i][0] not in ("in", "const"):
-                    body.append(f"        t{i} = {_expr_py(nodes[i], name, nodes)}")
+                    body.append(f"        t{i} = {_expr(nodes[i], name, nodes, 'py')}")
             if check:
                 for k, (gnode, minimum) in enumerate(guards):
                     v = name(gnode)

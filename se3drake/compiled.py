@@ -181,10 +181,6 @@ class _Functions:
             _notice("no C compiler found (set CC); the compiled loop runs as generated "
                     "Python (slower)")
         if lib is not None:
-            ffi = _LOADED.get("ffi")
-            if ffi is None:
-                ffi = cffi.FFI()
-                _LOADED["ffi"] = ffi
             handle = _LOADED.get(str(lib))
             if handle is None:
                 decl = "".join(f"int {n}(const double*, double*, double*);\n"
@@ -302,7 +298,7 @@ class CompiledLoopSystem(LeafSystem):
         rc = self._d_call()
         if rc:
             self._fail("derivatives", rc, context)
-        derivatives.get_mutable_vector().SetFromVector(self._d_y)
+        derivatives.SetFromVector(self._d_y)
 
     def _calc_output(self, name, context, output):
         z = self._z
@@ -612,6 +608,8 @@ class CompiledLoop:
     plan: dict
     kind: str
     timings: Dict[str, Any] = field(default_factory=dict)
+    #: names, in :attr:`diagram`, of the blocks that stayed Drake systems (by index).
+    kept_names: Dict[int, str] = field(default_factory=dict)
 
     @property
     def loggers(self):
@@ -641,7 +639,7 @@ class CompiledLoop:
             if not keep:
                 continue
             src = ref_systems[k]
-            dst = new.get(self._kept_names[k])
+            dst = new.get(self.kept_names[k])
             if dst is None or not src.num_discrete_state_groups():
                 continue
             a = src.GetMyContextFromRoot(reference_context)
@@ -735,6 +733,5 @@ def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = 
             b.Connect(system.get_output_port(j), new_systems[k].get_input_port(port))
     diagram = b.Build()
     diagram.set_name("compiled_position_loop")
-    cl = CompiledLoop(diagram, system, handle, ref, ref_diagram, plan, fns.kind, timings)
-    cl._kept_names = kept_names
-    return cl
+    return CompiledLoop(diagram, system, handle, ref, ref_diagram, plan, fns.kind, timings,
+                        kept_names)

@@ -116,7 +116,9 @@ class SampleRunner:
         self.scenario = scenario
         self.duration = float(scenario.simulation.duration if duration is None else duration)
         self.max_steps = int(max_steps)
-        self.runner = LoopRunner(scenario, backend, log=True,
+        # Only the plant state is logged: the record needs nothing else, and the
+        # control logger would cost a callback per step.
+        self.runner = LoopRunner(scenario, backend, log="state",
                                  expose=[("extraction", "attitude_reference")])
         self.backend = self.runner.backend
         self.loop = self.runner.loop

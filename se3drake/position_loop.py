@@ -150,7 +150,8 @@ def build_position_loop(plant, translational, extraction, tracker, *,
         target_input: give the translational stage a ``target_position`` input port
             (set-point changes, waypoints) and export it as the diagram's input
             ``target_position`` (or leave it to the caller when ``builder`` is given).
-        log: add VectorLogSinks for the plant state and the control.
+        log: add VectorLogSinks for the plant state and the control (and the
+            actuator's and the estimator's signals); ``"state"``: the plant state only.
         log_period: logger period; 0 logs every integrator step.
         builder: add to an existing DiagramBuilder (then the diagram is not built here
             and ``PositionLoop.diagram`` is None).
@@ -265,8 +266,9 @@ def build_position_loop(plant, translational, extraction, tracker, *,
     if log:
         p = 0.0 if log_period is None else log_period
         loggers["state"] = LogVectorOutput(plant.GetOutputPort("state"), b, p)
-        loggers["control"] = LogVectorOutput(tk.GetOutputPort("control"), b, p)
         loggers["state"].set_name("state_logger")
+    if log and log != "state":
+        loggers["control"] = LogVectorOutput(tk.GetOutputPort("control"), b, p)
         loggers["control"].set_name("control_logger")
         if act is not None:
             for key, port in (("command", alloc.GetOutputPort("command")),

@@ -62,7 +62,7 @@ def scenario_key(scenario: Scenario, log=True) -> str:
     s = copy.copy(scenario)
     s.name, s.description = "", ""
     s.initial, s.simulation = InitialCondition(), Simulation()
-    return dump_scenario(s) + f"\nlog: {bool(log)}\n"
+    return dump_scenario(s) + f"\nlog: {log if log == 'state' else bool(log)}\n"
 
 
 def compiled_loop(scenario: Scenario, log=True, expose=()):

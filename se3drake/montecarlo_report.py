@@ -346,6 +346,8 @@ def report(out="analysis/montecarlo.md", samples=200, seed=1, workers=2, duratio
     t_start = time.perf_counter()
     load0 = _loadavg()
     out = Path(out)
+    if out.is_absolute() and out.is_relative_to(Path.cwd()):
+        out = out.relative_to(Path.cwd())   # the report shows the paths a user types
     base_dir = out.with_suffix("")          # analysis/montecarlo/
     data: Dict[str, Any] = {"command": REPORT_COMMAND, "runs": {}}
     sections = []

@@ -39,3 +39,6 @@ simulation:
   accuracy: 0.0001
   max_step: 0.1
   log_period: 0.0
+  backend: compiled
+estimator: null
+actuator: null

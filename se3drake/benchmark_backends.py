@@ -212,7 +212,8 @@ def montecarlo_rows(quick=False) -> List[Dict[str, Any]]:
                          "duration_s": dur, "wall_s": wall,
                          "runs_per_minute": 60.0 * n / wall,
                          "converged": res["converged"],
-                         "median_sample_wall_s": res["sample_wall_s"]["median"]})
+                         "median_sample_wall_s": res["sample_wall_s"]["median"],
+                         "median_steps": res["steps"]["median"]})
     return rows
 
 

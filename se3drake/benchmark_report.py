@@ -19,7 +19,9 @@ from typing import Dict, List
 
 import numpy as np
 
-from .benchmark import (ACCURACIES, LAST_RUN, POSITION_TOLERANCE, REFERENCE, REFERENCE_CHECK,
+from .scenario import load_scenario
+from .benchmark import (scenario_file,
+                        ACCURACIES, LAST_RUN, POSITION_TOLERANCE, REFERENCE, REFERENCE_CHECK,
                         SCENARIOS, TARGET_RATIO, TARGET_REALTIME, ScenarioResult,
                         coaxial_integrator_runs, load_thesis_scenario, montecarlo_rates,
                         run_scenario)
@@ -358,6 +360,16 @@ TARGETS = {"Chapter 5": 300.0, "Chapter 6, full rotor model": 50.0,
 TARGET_MC_PER_MINUTE = 2000.0
 
 
+def _quasi_steady_remark(study):
+    q = next((r for r in study["rows"] if r["label"] == "Chapter 6, quasi-steady rotors"), None)
+    if q is None:
+        return "The quasi-steady rotor model removes the stiffness (not measured in this run)."
+    f = q["runs"]["compiled"].realtime_factor
+    return (f"The quasi-steady rotor model removes the stiffness: {f:.0f}x real time with "
+            f"an explicit integrator ({'meets' if f >= TARGETS[q['label']] else 'misses'} "
+            "the target).")
+
+
 def backends_markdown(study) -> List[str]:
     """The backends section (:func:`se3drake.benchmark_backends.run`)."""
     L = ["## Backends: compiled against diagram against fused numpy", "",
@@ -383,6 +395,23 @@ def backends_markdown(study) -> List[str]:
                  f"{fused} | {r['speedup']:.1f} | {over} | "
                  f"{c.us_per_eval:.1f} | {c.steps} | {'yes' if r['same_steps'] else 'no'} | "
                  f"{r['max_state_difference']:.1e} | {met} |")
+    L.append("")
+    for r in study["rows"]:
+        c = r["runs"]["compiled"]
+        target = TARGETS.get(r["label"])
+        if target is None or c.realtime_factor >= target:
+            continue
+        per_step = 1e6 * c.wall_s / max(c.steps, 1)
+        L.append(f"* {r['scenario']} ({r['label']}) misses {target:g}x: {c.steps} steps "
+                 f"and {c.evals} derivative evaluations for {r['duration_s']:g} s "
+                 f"({c.evals / max(c.steps, 1):.1f} evaluations and {per_step:.0f} us a step). "
+                 + ("Its integrator is implicit (radau3, chosen for the stiff rotor-speed "
+                    "pole near -4250 1/s): every step solves Newton iterations and rebuilds "
+                    "the Jacobian from extra evaluations.  " + _quasi_steady_remark(study)
+                    if "radau" in load_scenario(scenario_file(r["scenario"]))
+                    .simulation.integrator else
+                    "The evaluations are cheap; the per-step work of Drake's integrator and "
+                    "events dominates."))
     lim = study["limits"]
     L += ["", "### What limits the compiled rows", "",
           f"On Figure 5.2's loop ({lim['operations']} operations after sharing; "
@@ -415,6 +444,21 @@ def backends_markdown(study) -> List[str]:
         L.append(f"| {m['backend']} | {m['workers']} | {m['samples']} | {m['duration_s']:g} | "
                  f"**{m['runs_per_minute']:.0f}** | {m['converged']} | "
                  f"{m['median_sample_wall_s']:.3f} |")
+    best = max((m for m in study["montecarlo"] if m["backend"] == "compiled"),
+               key=lambda m: m["runs_per_minute"], default=None)
+    if best is not None:
+        verdict = "met" if best["runs_per_minute"] >= TARGET_MC_PER_MINUTE else "not met"
+        steps = best["median_steps"]
+        L += ["", f"Target {TARGET_MC_PER_MINUTE:g} runs per minute: {verdict} "
+              f"({best['runs_per_minute']:.0f} with {best['workers']} workers).  A sample is "
+              f"one Simulator run of {steps:.0f} integrator steps (median): its median wall "
+              f"time ({best['median_sample_wall_s'] * 1e3:.0f} ms, "
+              f"{1e6 * best['median_sample_wall_s'] / max(steps, 1):.0f} us a step) is the "
+              "derivative calls (each the Python dispatch measured above) plus Drake's "
+              "per-step work (error control, the per-step attitude projection callback, "
+              "the state logger); the workers add their start-up and the loading of the "
+              "compiled loop.  A batched integrator (many samples per call, in compiled "
+              "code) would remove the per-step Python and is not built."]
     L.append("")
     return L
 

@@ -91,7 +91,14 @@ class LoopRunner:
         self.scenario = scenario
         self.backend = check_backend(backend or scenario.simulation.backend)
         if self.backend == "compiled":
-            cl = compiled_loop(scenario, log=log, expose=expose)
+            from .compiled import CompileError
+            try:
+                cl = compiled_loop(scenario, log=log, expose=expose)
+            except CompileError as e:
+                # A block the generator cannot translate: the diagram runs the same loop.
+                sys.stderr.write(f"se3drake: {e}; running the diagram backend instead\n")
+                self.backend = "diagram"
+        if self.backend == "compiled":
             self.loop, self.diagram, self.loggers = cl, cl.diagram, cl.loggers
             self.plant = cl.reference.plant
         else:

@@ -285,3 +285,19 @@ def test_compiled_block_projects_like_the_plant():
         dl.project(ffi.cast("double*", x.ctypes.data))
         assert np.max(np.abs(x[0:9] - project_to_so3(M).reshape(9))) < 1e-14
         assert math.isclose(np.linalg.norm(x[9:13]), 1.0, rel_tol=1e-15)
+
+
+def test_a_loop_that_cannot_compile_runs_as_the_diagram_with_a_notice(tmp_path, monkeypatch,
+                                                                       capsys):
+    """A block the generator cannot translate is no dead end: the diagram runs it."""
+    monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
+
+    def refuse(*args, **kwargs):
+        raise compiled.CompileError("compile_loop: block 'custom' cannot be evaluated "
+                                    "symbolically")
+    monkeypatch.setattr(compiled, "trace", refuse)
+    sc = load_scenario(ROOT / "diagrams/thesis/fig5_6_quaternion_upside_down.yaml")
+    res = run(sc, duration=0.3, progress=False, backend="compiled")
+    assert res.backend == "diagram" and res.steps > 0
+    err = capsys.readouterr().err
+    assert "block 'custom'" in err and "running the diagram backend" in err

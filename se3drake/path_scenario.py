@@ -230,8 +230,13 @@ def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr,
         return build_path_following_loop(plant, law, log_period=sc.simulation.log_period,
                                          builder=builder)
     if backend == "compiled":
-        from .compiled import compile_loop
-        cl = compile_loop(make, key=path_scenario_key(sc))
+        from .compiled import CompileError, compile_loop
+        try:
+            cl = compile_loop(make, key=path_scenario_key(sc))
+        except CompileError as e:
+            stream.write(f"se3drake: {e}; running the diagram backend instead\n")
+            backend = "diagram"
+    if backend == "compiled":
         loop, diagram = cl.handle, cl.diagram
     else:
         loop = make()

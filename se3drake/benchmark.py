@@ -217,27 +217,30 @@ def _fused_setup(scenario):
     return system, set_state, get_state
 
 
+def time_once(kind, setup, settings, duration, repeats=1) -> Timing:
+    """One timed integration of ``setup = (system, set_state(ctx), get_state(ctx))``
+    with the simulation ``settings``."""
+    system, set_state, get_state = setup
+    sim = Simulator(system)
+    configure_simulator(sim, settings)
+    ctx = sim.get_mutable_context()
+    set_state(ctx)
+    sim.Initialize()
+    w0, c0 = time.perf_counter(), time.process_time()
+    sim.AdvanceTo(duration)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    integ = sim.get_integrator()
+    return Timing(kind, settings.accuracy, duration, wall, cpu, integ.get_num_steps_taken(),
+                  integ.get_num_derivative_evaluations(), np.asarray(get_state(ctx)), repeats)
+
+
 def timed_run(kind, scenario, accuracy, duration, repeats=1, setup=None) -> Timing:
     """Integrate the diagram (``kind="diagram"``) or the fused loop (``"fused"``)."""
-    system, set_state, get_state = setup or (
+    setup = setup or (
         _diagram_setup(scenario) if kind == "diagram" else _fused_setup(scenario))
     settings = with_accuracy(scenario, accuracy).simulation
-    best = None
-    for _ in range(max(1, repeats)):
-        sim = Simulator(system)
-        configure_simulator(sim, settings)
-        ctx = sim.get_mutable_context()
-        set_state(ctx)
-        sim.Initialize()
-        w0, c0 = time.perf_counter(), time.process_time()
-        sim.AdvanceTo(duration)
-        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-        integ = sim.get_integrator()
-        run = Timing(kind, accuracy, duration, wall, cpu, integ.get_num_steps_taken(),
-                     integ.get_num_derivative_evaluations(), get_state(ctx), repeats)
-        if best is None or run.wall_s < best.wall_s:
-            best = run
-    return best
+    return min((time_once(kind, setup, settings, duration, repeats)
+                for _ in range(max(1, repeats))), key=lambda r: r.wall_s)
 
 
 def timed_pair(scenario, accuracy, duration, repeats=1, setups=None, min_total_s=0.0,

@@ -20,14 +20,13 @@ from __future__ import annotations
 import os
 import tempfile
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
 
-from .benchmark import SCENARIOS, FusedLoop, FusedSystem, Timing, scenario_file
+from .benchmark import SCENARIOS, FusedLoop, FusedSystem, Timing, scenario_file, time_once
 from .scenario import load_scenario
-from .simulate import LoopRunner, configure_simulator
+from .simulate import LoopRunner
 
 #: (scenario, simulated seconds, label) of the rows; Chapter 5 rows also get the fused loop.
 ROWS = [(name, 20.0, "Chapter 5") for name in SCENARIOS] + [
@@ -93,21 +92,6 @@ def _settings(name):
     return load_scenario(scenario_file(name)).simulation
 
 
-def timed(setup, settings, duration, kind) -> Timing:
-    system, set_state, get_state = setup
-    sim = Simulator(system)
-    configure_simulator(sim, settings)
-    ctx = sim.get_mutable_context()
-    set_state(ctx)
-    sim.Initialize()
-    w0, c0 = time.perf_counter(), time.process_time()
-    sim.AdvanceTo(duration)
-    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    integ = sim.get_integrator()
-    return Timing(kind, settings.accuracy, duration, wall, cpu, integ.get_num_steps_taken(),
-                  integ.get_num_derivative_evaluations(), np.asarray(get_state(ctx)))
-
-
 def compare_row(name, duration, repeats=3) -> Dict[str, Any]:
     """Best-of-``repeats`` runs of one scenario with each backend (alternately)."""
     kinds = ["diagram", "compiled"] + (["fused"] if name in SCENARIOS else [])
@@ -116,7 +100,7 @@ def compare_row(name, duration, repeats=3) -> Dict[str, Any]:
     best: Dict[str, Timing] = {}
     for _ in range(max(1, repeats)):
         for k in kinds:
-            r = timed(setups[k], settings, duration, k)
+            r = time_once(k, setups[k], settings, duration, repeats)
             if k not in best or r.wall_s < best[k].wall_s:
                 best[k] = r
     d, c = best["diagram"], best["compiled"]

@@ -269,6 +269,8 @@ class CompiledLoopSystem(LeafSystem):
         self._d_call = functions.call["derivatives"]
         self._d_y = functions.y["derivatives"][:n]
         self._d_inputs = self._port_slots(d["inputs"])
+        # the input ports (and their slots in z) each output function reads, found once
+        self._slots = {name: self._port_slots(f["inputs"]) for name, f in fn.items()}
         self._z = functions.z
         for out in plan["outputs"]:
             if out.get("whole_state"):
@@ -304,7 +306,7 @@ class CompiledLoopSystem(LeafSystem):
         z = self._z
         z[0] = context.get_time()
         z[1:1 + self._n] = context.get_continuous_state_vector().CopyToVector()
-        for port, lo, hi in self._port_slots(self._fn[name]["inputs"]):
+        for port, lo, hi in self._slots[name]:
             z[lo:hi] = port.Eval(context)
         rc = self.functions.call[name]()
         if rc:
@@ -336,7 +338,7 @@ class CompiledLoopSystem(LeafSystem):
         if rep is None:
             return ""
         name = rep["function"]
-        for port, lo, hi in self._port_slots(self._fn[name]["inputs"]):
+        for port, lo, hi in self._slots[name]:
             self._z[lo:hi] = port.Eval(context)
         self.functions.call[name]()
         y = self.functions.y[name]

@@ -374,7 +374,7 @@ def coaxial_integrator_runs(quick=False) -> dict:
     for integ in ("runge_kutta3", "radau3"):
         sc = load_scenario(scenario_file("fig6_3_coaxial_hil"))
         sc.simulation.integrator = integ
-        res = run(sc, duration=T, progress=False)
+        res = run(sc, duration=T, progress=False, backend="compiled")
         rows.append((integ, res.wall_time_s, res.steps, res.x[-1].copy()))
     return {"duration_s": T, "runs": rows}
 
@@ -391,7 +391,8 @@ def montecarlo_rates(quick=False) -> dict:
         rate = {}
         for w in (1, 2):
             t0 = time.perf_counter()
-            run_montecarlo(sc, n, seed=1, workers=w, duration=dur, progress=False)
+            run_montecarlo(sc, n, seed=1, workers=w, duration=dur, progress=False,
+                           backend="compiled")
             rate[w] = 60.0 * n / (time.perf_counter() - t0)
         rates[name] = rate
     return {"samples": n, "duration_s": dur, "rates": rates}

@@ -147,7 +147,8 @@ def montecarlo_throughput(quick=False):
     r = montecarlo_rates(quick)
     n, dur = r["samples"], r["duration_s"]
     L = ["## Monte Carlo throughput", "",
-         f"`run_montecarlo` on {n} samples (seed 1, {dur:g} s each, the same samples in both "
+         f"`run_montecarlo` (compiled backend) on {n} samples (seed 1, {dur:g} s each, the "
+         "same samples in both "
          "columns; the full study is `analysis/montecarlo.md`):", "",
          "| loop | serial sims/min | 2 workers sims/min | speed-up |", "|---|---|---|---|"]
     for name, rate in r["rates"].items():
@@ -194,8 +195,9 @@ def coaxial_integrators(quick=False):
     r = coaxial_integrator_runs(quick)
     T, rows = r["duration_s"], r["runs"]
     L = ["## Chapter 6 loop: explicit against implicit integration", "",
-         f"`diagrams/thesis/fig6_3_coaxial_hil.yaml`, first {T:g} s, accuracy 1e-4 (the "
-         "file's). The rotor speed loop is stiff (pole near -4250 1/s).", "",
+         f"`diagrams/thesis/fig6_3_coaxial_hil.yaml` (compiled backend), first {T:g} s, "
+         "accuracy 1e-4 (the file's). The rotor speed loop is stiff (pole near -4250 1/s).",
+         "",
          "| integrator | wall (s) | steps | wall per simulated s | ratio to runge_kutta3 |",
          "|---|---|---|---|---|"]
     base = rows[0][1]
@@ -273,7 +275,9 @@ def _before_after(results, duration):
 
 def _findings(results, pure, costs):
     """What limits the speed: numbers from this run, then the analysis (FINDINGS)."""
-    L = ["## What limits the speed", ""]
+    L = ["## What limits the speed of the diagram backend", "",
+         "(Every Python block a LeafSystem; for the compiled backend see *What limits the "
+         "compiled rows* above.)", ""]
     for res in results:
         row = res.row(res.scenario_accuracy)
         if row is None:

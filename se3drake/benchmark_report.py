@@ -467,8 +467,9 @@ def backends_markdown(study) -> List[str]:
     return L
 
 
-def main(out="analysis/benchmarks.md", quick=False, force=False) -> int:
-    """Run the benchmark, print the tables and write the report to ``out``.
+def main(out=None, quick=False, force=False) -> int:
+    """Run the benchmark, print the tables and write the report to ``out`` (relative: to
+    the current folder; None: ``analysis/benchmarks.md`` of the checkout).
 
     ``quick``: 2 s runs, one repeat, only the scenario's accuracy, a looser reference
     (runge_kutta5 at 1e-10) without its self-check, short micro-benchmarks.
@@ -592,7 +593,8 @@ def main(out="analysis/benchmarks.md", quick=False, force=False) -> int:
     L.append(f"Benchmark wall time {time.perf_counter() - t_start:.0f} s; load average at "
              f"end: {_loadavg()}.")
     text = "\n".join(L) + "\n"
-    out = Path(out)
+    from .outputs import report_path
+    out = report_path(out, "analysis/benchmarks.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     from .outputs import atomic_write_text
     atomic_write_text(out, text)

@@ -48,14 +48,14 @@ def _say(verb, text):
 
 def _cmd_simulate(args):
     check_options(args)
-    from .formation_scenario import is_formation_file
-    if args.scenario is not None and is_formation_file(args.scenario):
-        from .formation_scenario import simulate_command as formation_simulate
-        return formation_simulate(args)
     if args.scenario is not None and Path(args.scenario).is_file():
-        from .path_scenario import is_path_scenario_text
+        from .kinds import scenario_kind
         from .validation import read_scenario_text
-        if is_path_scenario_text(read_scenario_text(args.scenario)):
+        kind = scenario_kind(read_scenario_text(args.scenario))
+        if kind == "formation":
+            from .formation_scenario import simulate_command as formation_simulate
+            return formation_simulate(args)
+        if kind == "path":
             from .path_scenario import simulate_command
             return simulate_command(args)
     from .scenario import load_scenario, validate
@@ -73,8 +73,15 @@ def _cmd_simulate(args):
     keys = ("status", "reached_target", "final_position_error_m", "max_position_error_m",
             "settling_time_s", "final_attitude_error_rad", "max_thrust_N", "max_torque_Nm",
             "wall_time_s")
-    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+    if "rms_tracking_error_m" in summary:       # a reference: the error to x_d(t)
+        keys += ("reference", "tracking_error_from_s", "rms_tracking_error_m",
+                 "max_tracking_error_m")
+    # strict JSON, as summary.json (a non-finite number is null, listed in null_values)
+    from .outputs import strict_json
+    print(strict_json({k: summary.get(k) for k in keys}), end="")
     print(f"se3drake: wrote {', '.join(summary['files'])} to {args.out}", file=sys.stderr)
+    for w in summary.get("warnings", []):
+        _say("simulate", f"warning: {w}")
     if res.status != "completed":
         _say("simulate", f"run {res.status}: {res.status_reason}")
     return exit_code(res.status, res.budget)
@@ -90,7 +97,10 @@ def _cmd_linearize(args):
     from .stability import linearize_scenario, write_report
     sc = load_scenario(args.scenario)
     out = prepare(args.out, force=args.force)
-    report = linearize_scenario(sc)
+    try:
+        report = linearize_scenario(sc)
+    except InputError as e:           # a number the linearisation overflows on
+        raise InputError(f"{args.scenario}: {e}" if args.scenario else str(e)) from e
     write_staged(out, lambda d: write_report(report, d), summary_name="stability.json")
     print(f"{report['scenario']}: {report['verdict']} (spectral abscissa "
           f"{report['spectral_abscissa']:.4g} 1/s, {len(report['eigenvalues'])} tangent "
@@ -111,7 +121,7 @@ def _cmd_delay_margin(args):
     from .outputs import prepare, write_staged
     from .scenario import load_scenario
     sc = load_scenario(args.scenario)
-    scale = parse_scale_gains(args.scale_gains) if args.scale_gains else None
+    scale = parse_scale_gains(args.scale_gains, sc) if args.scale_gains else None
     if args.max_delay is not None and not (math.isfinite(args.max_delay)
                                            and args.max_delay > 0):
         raise InputError(f"--max-delay must be a finite number > 0 (s), got {args.max_delay}")
@@ -153,6 +163,9 @@ def _cmd_compare(args):
     cmd = "se3drake compare " + " ".join(args.scenarios) + f" --out {args.out}"
     path = write_comparison(rows, runs, first, out, command=cmd)
     print((path / "comparison.md").read_text())
+    for r in rows:                       # also in comparison.md and each row's warnings
+        for w in r.get("warnings", []):
+            _say("compare", f"warning: {r['scenario']}: {w}")
     statuses = [r.get("status", "completed") for r in rows]
     if len(rows) < len(args.scenarios) or "interrupted" in statuses:
         return EXIT_INTERRUPTED
@@ -161,15 +174,15 @@ def _cmd_compare(args):
 
 
 def _cmd_show(args):
-    from .formation_scenario import is_formation_file
-    if args.scenario is not None and is_formation_file(args.scenario):
-        from .formation_scenario import show_command
-        return show_command(args)
     from .scenario import dump_scenario, load_scenario
     if args.scenario is not None and Path(args.scenario).is_file():
-        from .path_scenario import is_path_scenario_text
+        from .kinds import scenario_kind
         from .validation import read_scenario_text
-        if is_path_scenario_text(read_scenario_text(args.scenario)):
+        kind = scenario_kind(read_scenario_text(args.scenario))
+        if kind == "formation":
+            from .formation_scenario import show_command
+            return show_command(args)
+        if kind == "path":
             from .path_scenario import dump_path_scenario, load_path_scenario
             print(dump_path_scenario(load_path_scenario(args.scenario)), end="")
             return 0
@@ -183,15 +196,21 @@ def _cmd_reproduce(args):
 
 
 def _cmd_report(args):
+    from .outputs import checkout_root
+    if checkout_root() is None:      # the reports of record and diagrams/ are a checkout's
+        raise InputError("report: regenerates analysis/ of a source checkout, and se3drake "
+                         "runs from an installed package; run it from a checkout (pip "
+                         "install -e .) or use simulate/compare/linearize with --out")
     from .report import main as report
     return report(quick=args.quick)
 
 
 def _cmd_benchmark(args):
     from .benchmark_report import main as benchmark
-    from .outputs import check_report_file
-    check_report_file(args.out, args.force)          # before the ten-minute run
-    return benchmark(args.out, quick=args.quick, force=args.force)
+    from .outputs import check_report_file, report_path
+    out = report_path(args.out, "analysis/benchmarks.md")
+    check_report_file(out, args.force)               # before the ten-minute run
+    return benchmark(out, quick=args.quick, force=args.force)
 
 
 def _cmd_montecarlo(args):
@@ -316,7 +335,9 @@ def _parser():
     c.set_defaults(func=_cmd_compare)
 
     r = sub.add_parser("reproduce", help="regenerate analysis/thesis_reproduction.md")
-    r.add_argument("--out", default="analysis/thesis_reproduction.md")
+    r.add_argument("--out", default=None,
+                   help="the report (a relative path is relative to the current folder; "
+                   "default: analysis/thesis_reproduction.md of the checkout)")
     r.add_argument("--force", action="store_true",
                    help="replace --out even if se3drake did not write it")
     _common(r)
@@ -324,7 +345,9 @@ def _parser():
 
     b = sub.add_parser("benchmark", help="diagram vs fused-numpy speed; writes "
                        "analysis/benchmarks.md")
-    b.add_argument("--out", default="analysis/benchmarks.md")
+    b.add_argument("--out", default=None,
+                   help="the report (a relative path is relative to the current folder; "
+                   "default: analysis/benchmarks.md of the checkout)")
     b.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     b.add_argument("--force", action="store_true",
                    help="replace --out even if se3drake did not write it")

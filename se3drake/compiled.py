@@ -122,9 +122,11 @@ def c_compiler() -> Optional[str]:
 C_FLAGS = ("-O2", "-shared", "-fPIC", "-fno-fast-math")
 
 
-def build_library(source: str) -> Optional[Path]:
+def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path]:
     """The shared library of ``source`` (built once, kept by the hash of the source,
-    the compiler and the flags); None when there is no C compiler or it fails."""
+    the compiler and the flags); None when there is no C compiler or it fails.  A
+    compilation that lasts shows progress (``progress``: as
+    :class:`~se3drake.watch.PhaseProgress`)."""
     cc = c_compiler()
     if cc is None:
         return None
@@ -137,11 +139,26 @@ def build_library(source: str) -> Optional[Path]:
         c = Path(tmp) / "loop.c"
         c.write_text(source)
         so = Path(tmp) / "loop.so"
-        r = subprocess.run([cc, *C_FLAGS, "-o", str(so), str(c), "-lm"],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
+        from .watch import PhaseProgress
+        shown = PhaseProgress("compiling the loop", progress=progress)
+        what = f"{len(source) / 1e3:.0f} kB of generated C with {Path(cc).name}"
+        proc = subprocess.Popen([cc, *C_FLAGS, "-o", str(so), str(c), "-lm"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            while True:
+                try:
+                    _, err = proc.communicate(timeout=0.25)
+                    break
+                except subprocess.TimeoutExpired:
+                    shown.step(None, what)
+        except BaseException:        # Ctrl-C: the compiler does not outlive the run
+            proc.kill()
+            proc.wait()
+            raise
+        shown.done(f"{what}: done")
+        if proc.returncode != 0:
             sys.stderr.write(f"se3drake: the C compiler failed ({cc}): "
-                             f"{r.stderr.strip()[:500]}; using generated Python\n")
+                             f"{err.strip()[:500]}; using generated Python\n")
             return None
         os.replace(so, lib)
     return lib
@@ -162,7 +179,7 @@ class _Functions:
     """The generated functions, called as ``f(name) -> callable() -> int`` on the
     shared buffers ``z`` (inputs), ``y`` (outputs), ``g`` (guard value)."""
 
-    def __init__(self, plan, c_source, py_source, prefer_c=True):
+    def __init__(self, plan, c_source, py_source, prefer_c=True, progress=None):
         self.names = [f["name"] for f in plan["functions"]]
         self.size = {f["name"]: len(f["outputs"]) for f in plan["functions"]}
         self.z = np.zeros(plan["num_inputs"])
@@ -170,7 +187,7 @@ class _Functions:
         self.y = {n: np.zeros(max(1, s)) for n, s in self.size.items()}
         self.kind = "python"
         self._pbuf = None
-        lib = build_library(c_source) if prefer_c else None
+        lib = build_library(c_source, progress) if prefer_c else None
         if lib is not None:
             try:
                 import cffi
@@ -314,23 +331,45 @@ class CompiledLoopSystem(LeafSystem):
         output.SetFromVector(self.functions.y[name][:self.functions.size[name]])
 
     def _fail(self, name, rc, context):
+        """The SingularConfigurationError of a failed generated function: the block by
+        class and Drake system name (``VehiclePlant 'plant'``, as the diagram backend's
+        messages name it by class), the failed condition or the entry that is not
+        finite (a state by name, an output by port and index), the time and state."""
         t = context.get_time()
         x = context.get_continuous_state_vector().CopyToVector()
         value = float(self.functions.g[0])
         f = self._fn[name]
+        plan = self.plan
         if rc > 0:
-            guard = self.plan["guards"][f["guards"][rc - 1]]
+            guard = plan["guards"][f["guards"][rc - 1]]
             why = guard["message"].format(value=value)
             raise SingularConfigurationError(
-                f"{guard['system']} at t = {t:.6g} s: {why}; "
+                f"{block_label(plan, guard['block'])} at t = {t:.6g} s: {why}; "
                 f"{self._block_inputs(guard['block'], context)}state = {describe_state(x)} "
                 "(compiled loop)")
-        what = ("derivative of " + self.plan["state_names"][int(value)]
-                if name == "derivatives" and 0 <= value < self._n
-                else f"output {name}[{int(value)}]" if np.isfinite(value) else name)
+        owner = plan.get("state_owner")
+        out = next((o for o in plan["outputs"] if o.get("function") == name), None)
+        finite = np.isfinite(value)
+        if name == "derivatives":
+            i = int(value) if finite and 0 <= value < self._n else None
+            k = owner[i] if owner and i is not None else -1
+            who = block_label(plan, k) if k >= 0 else "compiled loop"
+            what = ("the derivatives" if i is None else
+                    f"the derivative of {'its state ' if k >= 0 else ''}"
+                    f"{plan['state_names'][i]}")
+        elif out is not None:
+            ks, ps = out["block"]
+            who = block_label(plan, ks)
+            port = out["name"].split(".", 1)[-1]
+            what = (f"its output {port!r}[{int(value)}]" if finite and
+                    0 <= value < out["size"] else f"its output {port!r}")
+        else:
+            who, what = "compiled loop", f"the function {name}"
+        how = "is not finite" + ("" if finite else
+                                 " (a math domain error in the generated Python)")
         raise SingularConfigurationError(
-            f"compiled loop at t = {t:.6g} s: the {what} is not finite; "
-            f"state = {describe_state(x)}")
+            f"{who} at t = {t:.6g} s: {what} {how}; state = {describe_state(x)} "
+            "(compiled loop)")
 
     def _block_inputs(self, block, context):
         """'port = [...]; ' for the inputs of a compiled block (for error messages)."""
@@ -355,6 +394,62 @@ class CompiledLoopSystem(LeafSystem):
 
 # -- tracing -------------------------------------------------------------------------
 
+def block_type(name: str) -> str:
+    """A Drake system's class name without its scalar-type suffix
+    (``VehiclePlant_𝓣float𝓤`` -> ``VehiclePlant``), as the diagram's messages name it."""
+    return name.split("_\U0001d4e3")[0]
+
+
+def block_label(plan, k) -> str:
+    """``VehiclePlant 'plant'``: block ``k`` of a plan by class and Drake system name."""
+    return f"{block_type(plan['system_types'][k])} {plan['system_names'][k]!r}"
+
+
+#: the entries of a vehicle plant's state per attitude representation.
+_ATTITUDE_LABELS = {"rotation_matrix": [f"R[{i},{j}]" for i in range(3) for j in range(3)],
+                    "quaternion": [f"q[{i}]" for i in range(4)],
+                    "euler": ["phi", "theta", "psi"]}
+
+
+def state_labels(system, n) -> Optional[List[str]]:
+    """What each of a leaf's ``n`` continuous state entries is (``x[0]``, ``R[0,1]``,
+    ``Omega[2]``, a rotor speed, ...), for messages; None when unknown."""
+    kind = block_type(type(system).__name__)
+    labels = None
+    if kind == "VehiclePlant" and getattr(system, "representation", None) in _ATTITUDE_LABELS:
+        labels = ([f"x[{i}]" for i in range(3)] + [f"v[{i}]" for i in range(3)]
+                  + _ATTITUDE_LABELS[system.representation]
+                  + [f"Omega[{i}]" for i in range(3)])
+    elif kind == "ComplementaryFilterSystem":
+        labels = ([f"R_hat[{i},{j}]" for i in range(3) for j in range(3)]
+                  + [f"b_hat[{i}]" for i in range(3)])
+    elif kind == "PathFollowingController":
+        labels = ["zeta", "zeta_dot"]
+    elif hasattr(system, "integrated") and hasattr(getattr(system, "model", None),
+                                                    "state_names"):
+        labels = [str(system.model.state_names[i]) for i in system.integrated]
+    return labels if labels is not None and len(labels) == n else None
+
+
+class _naming:
+    """Turn a :class:`~se3drake.codegen.ProgramError` (an expression the generator cannot
+    translate) into a :class:`CompileError` naming the block and what was traced, so the
+    run falls back to the diagram with a message about the block, not a generated
+    variable."""
+
+    def __init__(self, name, system, what):
+        self.where = (f"compile_loop: block {name!r} "
+                      f"({block_type(type(system).__name__)}) {what}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, e, tb):
+        if kind is not None and issubclass(kind, codegen.ProgramError):
+            raise CompileError(f"{self.where}: {e}") from e
+        return False
+
+
 def _kept(system) -> bool:
     """Blocks that stay Drake systems: loggers and anything with discrete or abstract
     state (noise sources, holds, delays)."""
@@ -362,11 +457,15 @@ def _kept(system) -> bool:
             or system.num_discrete_state_groups() > 0 or system.num_abstract_states() > 0)
 
 
-def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, str]:
+def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bool] = None
+          ) -> Tuple[dict, str, str]:
     """Trace a float Diagram: returns (plan, C source, Python source).
 
     ``expose``: extra (block name, output port name) signals to give as outputs of the
-    compiled block (besides those the kept blocks read)."""
+    compiled block (besides those the kept blocks read).  ``progress``: show the
+    blocks traced (True), after ~2 s (None) or never (False):
+    :class:`~se3drake.watch.PhaseProgress`."""
+    from .watch import PhaseProgress
     t0 = time.perf_counter()
     if diagram.num_input_ports() or diagram.num_output_ports():
         raise CompileError("compile_loop: the diagram has exported ports; the fast path "
@@ -374,6 +473,8 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
     systems = list(diagram.GetSystems())
     names = [s.get_name() for s in systems]
     index = {n: k for k, n in enumerate(names)}
+    shown = PhaseProgress("compiling the loop: symbolic", len(systems), unit="block",
+                          progress=progress)
     conn = {}
     for (sin, pin), (sout, pout) in diagram.connection_map().items():
         conn[(index[sin.get_name()], int(pin))] = (index[sout.get_name()], int(pout))
@@ -392,9 +493,12 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
             v = s.GetMyContextFromRoot(ctx).get_continuous_state_vector().CopyToVector()
             state_index[k] = [int(i) for i in v]
     state_names = [f"x{i}" for i in range(n)]
+    state_owner = [-1] * n                # the block of each state entry (messages)
     for k, idx in state_index.items():
+        labels = state_labels(systems[k], len(idx))
         for j, i in enumerate(idx):
-            state_names[i] = f"{names[k]}[{j}]"
+            state_names[i] = f"{names[k]}[{j}]" + (f" ({labels[j]})" if labels else "")
+            state_owner[i] = k
 
     t_var = sym.Variable("t")
     x_vars = [sym.Variable(f"x{i}") for i in range(n)]
@@ -430,7 +534,10 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
                 raise CompileError(f"compile_loop: block {names[k]!r} output "
                                    f"{systems[k].get_output_port(p).get_name()!r} cannot be "
                                    f"evaluated symbolically: {e}") from e
-            nodes = [prog_ref[0].add(v) for v in np.asarray(values, dtype=object).reshape(-1)]
+            with _naming(names[k], systems[k],
+                         f"output {systems[k].get_output_port(p).get_name()!r}"):
+                nodes = [prog_ref[0].add(v)
+                         for v in np.asarray(values, dtype=object).reshape(-1)]
             out_nodes[(k, p)] = nodes
             owned.setdefault(k, set()).update(nodes)
         return nodes
@@ -448,6 +555,7 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
     prog = codegen.Program([t_var] + x_vars, resolve=resolve)
     prog_ref.append(prog)
     for k, s in enumerate(systems):
+        shown.step(k + 1, names[k])
         if kept[k]:
             continue
         try:
@@ -472,13 +580,16 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
 
     # Derivatives, in the diagram's state order.
     deriv = [None] * n
-    for k, idx in state_index.items():
+    shown.label, shown.total = "compiling the loop: derivatives", len(state_index)
+    for j, (k, idx) in enumerate(state_index.items()):
+        shown.step(j + 1, names[k])
         try:
             d = sym_sys[k].EvalTimeDerivatives(sym_ctx[k]).CopyToVector()
         except Exception as e:  # noqa: BLE001
             raise CompileError(f"compile_loop: block {names[k]!r}'s derivatives cannot be "
                                f"evaluated symbolically: {e}") from e
-        nodes = [prog.add(v) for v in d]
+        with _naming(names[k], systems[k], "derivatives"):
+            nodes = [prog.add(v) for v in d]
         owned.setdefault(k, set()).update(nodes)
         for i, node in zip(idx, nodes):
             deriv[i] = node
@@ -499,7 +610,9 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
             wanted.append((ks, int(ps)))
     outputs = []
     state_nodes = [prog.nodes.index(("in", 1 + i)) for i in range(n)]
-    for ks, ps in wanted:
+    shown.label, shown.total = "compiling the loop: outputs", len(wanted)
+    for j, (ks, ps) in enumerate(wanted):
+        shown.step(j + 1, names[ks])
         nodes = output_nodes(ks, ps)
         outputs.append({"name": f"{names[ks]}.{systems[ks].get_output_port(ps).get_name()}",
                         "size": len(nodes), "block": [ks, ps], "nodes": nodes,
@@ -514,7 +627,9 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
         if get is None:
             continue
         for gd in get(sym_ctx[k]):
-            guards.append({"system": names[k], "node": prog.add(gd.value),
+            with _naming(names[k], systems[k], "run-time check"):
+                node = prog.add(gd.value)
+            guards.append({"system": names[k], "node": node,
                            "minimum": float(gd.minimum), "message": gd.message, "block": k})
 
     # Projections after each step, in the diagram's state coordinates.
@@ -541,8 +656,12 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
                         for s in slots if p["slot"] <= s < p["slot"] + p["size"]})
         return {"name": name, "outputs": roots, "guards": gids, "inputs": ports}
 
+    shown.label, shown.total = "compiling the loop: functions", len(outputs) + 1
+    shown.unit = "function"
+    shown.step(1, "derivatives")
     functions = [function("derivatives", deriv)]
     for j, out in enumerate(outputs):
+        shown.step(j + 2, f"output_{j}")
         f = function(f"output_{j}", out["nodes"])
         out["function"] = f["name"]
         functions.append(f)
@@ -564,11 +683,14 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = ()) -> Tuple[dict, str, s
     spec = [(f["name"], f["outputs"],
              [(guards[i]["node"], guards[i]["minimum"]) for i in f["guards"]])
             for f in functions]
+    shown.label, shown.total = "compiling the loop", None
+    shown.step(None, f"writing the C and Python code ({prog.num_operations()} operations)")
     c_source = codegen.emit_c(prog, spec) + codegen.emit_c_projections(projections)
     py_source = codegen.emit_python(prog, spec) + codegen.emit_python_projections(projections)
+    shown.done("traced")
     plan = {
         "format": FORMAT_VERSION, "num_states": n, "num_inputs": nin,
-        "state_names": state_names, "system_names": names,
+        "state_names": state_names, "state_owner": state_owner, "system_names": names,
         "system_types": [type(s).__name__ for s in systems],
         "kept": kept, "state_index": {str(k): v for k, v in state_index.items()},
         "inputs": [{k: v for k, v in p.items() if k != "nodes"} for p in inputs],
@@ -650,7 +772,7 @@ class CompiledLoop:
                 b.SetDiscreteState(g, a.get_discrete_state(g).CopyToVector())
 
 
-def _load_or_trace(make, key, expose, prefer_c):
+def _load_or_trace(make, key, expose, prefer_c, progress=None):
     """(plan, functions, reference handle, reference diagram, timings)."""
     b = DiagramBuilder()
     ref = make(b)
@@ -672,7 +794,7 @@ def _load_or_trace(make, key, expose, prefer_c):
                 entry.unlink(missing_ok=True)
                 timings["cached"] = False
     if not timings["cached"]:
-        plan, c_source, py_source = trace(ref_diagram, expose)
+        plan, c_source, py_source = trace(ref_diagram, expose, progress=progress)
         timings["trace_s"] = plan["trace_s"]
         if entry is not None:
             _atomic_write(entry, json.dumps({"plan": plan, "c": c_source,
@@ -683,14 +805,14 @@ def _load_or_trace(make, key, expose, prefer_c):
         raise CompileError("compile_loop: the cached trace does not fit the loop "
                            "(delete the cache folder)")
     t0 = time.perf_counter()
-    fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c)
+    fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c, progress=progress)
     timings["compile_s"] = time.perf_counter() - t0
     return plan, fns, ref, ref_diagram, timings
 
 
 def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = None,
-                 expose: Sequence[Tuple[str, str]] = (), prefer_c: bool = True
-                 ) -> CompiledLoop:
+                 expose: Sequence[Tuple[str, str]] = (), prefer_c: bool = True,
+                 progress: Optional[bool] = None) -> CompiledLoop:
     """Compile the loop that ``make(builder)`` adds to a DiagramBuilder.
 
     ``make`` is called twice (the plain loop to trace and initialise from, and a
@@ -705,10 +827,13 @@ def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = 
         expose: extra (block, output port) signals of compiled blocks to give as
             outputs of the compiled block.
         prefer_c: False forces the generated Python.
+        progress: show the tracing and the C compilation (True), once they last ~2 s
+            (None: a long first compilation says so) or never (False).
     Raises:
         CompileError: a block cannot be compiled (the message names it).
     """
-    plan, fns, ref, ref_diagram, timings = _load_or_trace(make, key, expose, prefer_c)
+    plan, fns, ref, ref_diagram, timings = _load_or_trace(make, key, expose, prefer_c,
+                                                          progress)
     b = DiagramBuilder()
     handle = make(b)
     new_systems = list(b.GetSystems())

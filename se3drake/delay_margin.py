@@ -70,6 +70,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.primitives import Linearize
 
+from .errors import InputError
 from .sample_and_hold import delay_split
 # expm, zoh, zoh_expm, the simulation helpers and the writers (delay_margin_report, which
 # does not import this module) are only re-exported: they were defined here first.
@@ -459,17 +460,65 @@ def scaled_scenario(scenario, path, factor):
     return sc
 
 
-def parse_scale_gains(text):
-    """``NAME=f1,f2,...`` -> (NAME, [f1, f2, ...])."""
+#: the scenario blocks whose numeric fields ``--scale-gains`` lists as the gains.
+GAIN_BLOCKS = ("translational", "tracker", "estimator", "actuator")
+
+
+def _is_gain(value):
+    """A number (not a bool) or a non-empty list of them (nested): what can be scaled."""
+    if isinstance(value, (bool, np.bool_)) or value is None:
+        return False
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return True
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return len(value) > 0 and all(_is_gain(v) for v in value)
+    return False
+
+
+def gain_names(scenario):
+    """The dotted fields ``--scale-gains`` can scale: every number or list of numbers of
+    the scenario's :data:`GAIN_BLOCKS` present (``tracker.KR``, ``translational.K1``)."""
+    out = []
+    for block in GAIN_BLOCKS:
+        obj = getattr(scenario, block, None)
+        if obj is None or not dataclasses.is_dataclass(obj):
+            continue
+        out += [f"{block}.{f.name}" for f in dataclasses.fields(obj)
+                if not f.name.startswith("_") and _is_gain(getattr(obj, f.name))]
+    return out
+
+
+def check_gain_field(scenario, path):
+    """The canonical dotted path of the gain ``path`` names (``tracker.K_R`` ->
+    ``tracker.KR``); InputError naming ``--scale-gains`` and listing the scenario's
+    gains when it names no field or a field that is not a gain."""
+    known = ", ".join(gain_names(scenario)) or "none"
+    try:
+        canon, value = resolve_field(scenario, path)
+    except (ValueError, TypeError, AttributeError):
+        raise InputError(f"--scale-gains {path}: unknown gain (the gains of this scenario: "
+                         f"{known})") from None
+    if not _is_gain(value):
+        raise InputError(f"--scale-gains {path}: {canon} is not a gain (a number or a list "
+                         f"of numbers), it is {value!r} (the gains of this scenario: "
+                         f"{known})")
+    return canon
+
+
+def parse_scale_gains(text, scenario=None):
+    """``NAME=f1,f2,...`` -> (NAME, [f1, f2, ...]); with ``scenario``, NAME is checked to
+    be one of its gains (:func:`check_gain_field`).  InputError naming the option."""
     if "=" not in text:
-        raise ValueError(f"--scale-gains: expected NAME=f1,f2,..., got {text!r}")
+        raise InputError(f"--scale-gains: expected NAME=f1,f2,..., got {text!r}")
     name, vals = text.split("=", 1)
     try:
         factors = [float(v) for v in vals.split(",") if v.strip()]
     except ValueError as e:
-        raise ValueError(f"--scale-gains: factors must be numbers, got {vals!r}") from e
+        raise InputError(f"--scale-gains: factors must be numbers, got {vals!r}") from e
     if not factors or any(not (np.isfinite(f) and f > 0) for f in factors):
-        raise ValueError(f"--scale-gains: factors must be positive numbers, got {vals!r}")
+        raise InputError(f"--scale-gains: factors must be positive numbers, got {vals!r}")
+    if scenario is not None:
+        check_gain_field(scenario, name.strip())
     return name.strip(), factors
 
 
@@ -508,6 +557,8 @@ def _cplx(z):
 
 def delay_margin_report(scenario, scale_gains=None, max_delay=None, simulate=True):
     """Everything ``se3drake delay-margin`` writes (a dict)."""
+    if scale_gains is not None:
+        check_gain_field(scenario, scale_gains[0])       # before the work
     part = open_loop(scenario)
     spec = scenario.sample_and_hold
     h, d = float(spec.period), float(spec.delay)

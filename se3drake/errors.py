@@ -9,7 +9,7 @@ code   meaning
        naming the file, the key path and the value); nothing was run
 3      the run stopped at a singular configuration (``"status": "stopped"``)
 4      the run diverged (``"status": "diverged"``)
-5      a budget ran out (wall clock or steps; ``"status": "stopped"``)
+5      a budget ran out (wall clock, steps or log memory; ``"status": "stopped"``)
 130    interrupted by Ctrl-C (``"status": "interrupted"``)
 =====  ====================================================================
 

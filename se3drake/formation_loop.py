@@ -224,7 +224,7 @@ def _fresh_reference(reference):
 
 
 def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, log=True,
-                         link_delay=None, log_period=0.0):
+                         link_delay=None, log_period=0.0, progress=None, stream=None):
     """Connect N vehicles and the shared formation controller (module doc).
 
     Args:
@@ -240,6 +240,9 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
         log: add per-vehicle state loggers.
         link_delay: None, or a SampleAndHold (period, delay) on every link (module doc).
         log_period: the loggers' period (0: every step).
+        progress: show ``building formation: vehicle k/N`` on ``stream`` (stderr)
+            always (True), once the build lasts ~2 s (None) or never (False)
+            (:class:`~se3drake.watch.PhaseProgress`).
     Returns:
         :class:`FormationLoop`.
     """
@@ -264,10 +267,14 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
         law.check_reference(np.asarray(ref_law.check().peak_acceleration().abs, dtype=float))
     if link_delay is not None:
         link_delay.check()
+    from .watch import PhaseProgress
+    shown = PhaseProgress("building formation", n, unit="vehicle", progress=progress,
+                          stream=stream)
     own = builder is None
     b = DiagramBuilder() if own else builder
     plants, extractions, trackers = [], [], []
     for i, v in enumerate(specs):
+        shown.step(i + 1, "(blocks)")
         tk_law, ex_law, rep = v.laws()
         inertia = check_inertia(np.diag([1.2416] * 3) if v.inertia is None else v.inertia,
                                 f"vehicles[{i}].inertia")
@@ -293,6 +300,7 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
                                reference_input=ref_sys is not None,
                                held_links=link_delay is not None)
     for i in range(n):
+        shown.step(i + 1, "(adding)")
         for sys, name in ((plants[i], "plant"), (extractions[i], "extraction"),
                           (trackers[i], "tracker")):
             sys.set_name(f"vehicle_{i}/{name}")
@@ -301,6 +309,7 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
     b.AddSystem(ctrl)
     xv = []
     for i, plant in enumerate(plants):
+        shown.step(i + 1, "(wiring)")
         split = b.AddSystem(Demultiplexer([6, plant.num_states - 6]))
         split.set_name(f"vehicle_{i}/state_split")
         b.Connect(plant.GetOutputPort("state"), split.get_input_port(0))
@@ -339,12 +348,16 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
     loggers = []
     if log:
         for i, plant in enumerate(plants):
+            shown.step(i + 1, "(loggers)")
             lg = LogVectorOutput(plant.GetOutputPort("state"), b, float(log_period or 0.0))
             lg.set_name(f"vehicle_{i}/state_logger")
             loggers.append(lg)
+    if own:
+        shown.step(n, "(assembling the diagram)")
     diagram = b.Build() if own else None
     if diagram is not None:
         diagram.set_name("formation_loop")
+    shown.done("built")
     return FormationLoop(diagram, plants, extractions, trackers, ctrl, loggers, holds,
                          ref_sys, graph, law)
 

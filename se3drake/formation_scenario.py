@@ -158,11 +158,10 @@ class FormationScenarioError(InputError):
 
 
 def is_formation_scenario_text(text: str) -> bool:
-    """True when the YAML text has a top-level ``vehicles:`` key, or ``count:`` and
-    ``template:``."""
-    tops = {line.split(":", 1)[0] for line in text.splitlines()
-            if line and not line[0].isspace() and ":" in line and not line.startswith("#")}
-    return "vehicles" in tops or ("template" in tops and "count" in tops)
+    """True when the YAML text has a top-level ``vehicles`` key, or ``count`` and
+    ``template`` (block or flow style: :func:`se3drake.kinds.scenario_kind`)."""
+    from .kinds import scenario_kind
+    return scenario_kind(text) == "formation"
 
 
 def is_formation_file(path) -> bool:
@@ -355,12 +354,39 @@ def initial_attitude(member: FormationMember, key="initial"):
     return np.eye(3)
 
 
+#: Two members closer than this (m) at the start, or two formation places (offsets) closer
+#: than this, are the same point.  The members are point masses to the law and the plants
+#: (no vehicle has a size in the schema), so there is no physical minimum to use; a pair
+#: at the same point is a copy-paste mistake: the formation would report a minimum
+#: separation of 0 m (a collision) or ask two vehicles to fly to the same place.
+COINCIDENT_M = 1e-6
+
+
+def _check_distinct(sc: FormationScenario):
+    """InputError naming the pair when two members start at the same point or share a
+    place in the formation (offset)."""
+    for what, get in (("initial.position", lambda m: m.initial.position),
+                      ("offset", lambda m: m.offset)):
+        pts = np.array([np.asarray(get(m), dtype=float).reshape(3) for m in sc.vehicles])
+        D = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+        close = np.argwhere(np.triu(D < COINCIDENT_M, k=1))
+        if len(close):
+            i, j = (int(k) for k in close[0])         # the first pair, in index order
+            place = ("start at the same point" if what == "initial.position" else
+                     "have the same place in the formation")
+            raise InputError(
+                f"vehicles[{i}].{what} and vehicles[{j}].{what} are both {pts[i].tolist()} "
+                f"({D[i, j]:.3g} m apart, under {COINCIDENT_M:g} m): vehicles {i} and {j} "
+                f"{place}; give each vehicle its own")
+
+
 def validate_formation(sc: FormationScenario, duration=None):
     """Check a formation scenario's values before anything is built (module doc).
     ``duration`` is a ``--duration`` override.  Returns (graph, law)."""
     from .compiled import BACKENDS
-    from .validation import (check_events, check_inertia, check_numbers, check_positive,
-                             check_simulation)
+    from .validation import (MAGNITUDE_UNITS, check_delay, check_events, check_inertia,
+                             check_magnitude, check_numbers, check_positive,
+                             check_simulation, duration_key)
     from .vehicle_plant import REPRESENTATIONS
     check_numbers(sc)
     n = len(sc.vehicles)
@@ -383,10 +409,11 @@ def validate_formation(sc: FormationScenario, duration=None):
         check_inertia(v.inertia, f"{key}.vehicle.inertia")
         check_positive(m.k_manifold, f"{key}.k_manifold")
         for name in ("position", "velocity", "angular_velocity"):
-            _three(getattr(m.initial, name), f"{key}.initial.{name}")
+            check_magnitude(_three(getattr(m.initial, name), f"{key}.initial.{name}"),
+                            f"{key}.initial.{name}", MAGNITUDE_UNITS[name])
         initial_attitude(m, f"{key}.initial")
-        _three(m.offset, f"{key}.offset", "3 finite numbers (the vehicle's place in the "
-               "formation, m)")
+        check_magnitude(_three(m.offset, f"{key}.offset", "3 finite numbers (the vehicle's "
+                               "place in the formation, m)"), f"{key}.offset")
         for name, law in (("extraction", m.extraction), ("tracker", m.tracker)):
             try:
                 law.check()
@@ -408,12 +435,16 @@ def validate_formation(sc: FormationScenario, duration=None):
                 and sc.reference is None:
             raise InputError(f"{key}.extraction.heading is !YawReference but the scenario "
                              "has no reference (its yaw is the heading)")
-    _three(sc.target.position, "target.position")
+    check_magnitude(_three(sc.target.position, "target.position"), "target.position")
+    _check_distinct(sc)
     if sc.reference is not None:
         try:
             sc.reference.check()
         except ValueError as e:
             raise InputError(f"reference (!{type(sc.reference).__name__}): {e}") from e
+        with np.errstate(all="ignore"):      # an overflow is the value refused here
+            check_magnitude(np.asarray(sc.reference.jet(0.0)[0:3], dtype=float),
+                            f"reference (!{type(sc.reference).__name__}) position x_d(0)")
     T = check_simulation(sc.simulation, "simulation", duration=duration)
     if sc.simulation.backend not in BACKENDS:
         raise InputError(f"simulation.backend must be one of {', '.join(BACKENDS)}, got "
@@ -422,6 +453,7 @@ def validate_formation(sc: FormationScenario, duration=None):
         check_positive(sc.link_delay.period, "link_delay.period")
         check_positive(sc.link_delay.delay, "link_delay.delay", allow_zero=True)
         check_events(sc.link_delay.period, T, "link_delay.period", delay=sc.link_delay.delay)
+        check_delay(sc.link_delay.delay, T, "link_delay.delay", duration_key(duration))
     graph = make_graph(sc)
     law = make_law(sc, graph)
     return graph, law
@@ -503,9 +535,11 @@ def initial_states(sc: FormationScenario):
             for m in sc.vehicles]
 
 
-def make_builder(sc, graph, law, log=True, link_delay="scenario", log_period=None):
+def make_builder(sc, graph, law, log=True, link_delay="scenario", log_period=None,
+                 progress=None, stream=None):
     """``make(builder)`` for compile_loop: the formation loop, with control loggers
-    (``control_loggers`` on the handle) when ``log``."""
+    (``control_loggers`` on the handle) when ``log``; ``progress``: the build's
+    ``building formation: vehicle k/N`` lines (:func:`build_formation_loop`)."""
     from pydrake.systems.primitives import LogVectorOutput
     from .formation_loop import build_formation_loop
     vehicles = formation_vehicles(sc)
@@ -517,7 +551,8 @@ def make_builder(sc, graph, law, log=True, link_delay="scenario", log_period=Non
         own = builder is None
         b = DiagramBuilder() if own else builder
         loop = build_formation_loop(vehicles, graph, law, reference=sc.reference, builder=b,
-                                    log=log, link_delay=hold, log_period=lp)
+                                    log=log, link_delay=hold, log_period=lp,
+                                    progress=progress, stream=stream)
         loop.control_loggers = []
         if log:
             for i, tk in enumerate(loop.trackers):
@@ -536,18 +571,21 @@ class FormationRunner:
     (the handle: loggers), :meth:`initialize` and :meth:`positions`."""
 
     def __init__(self, sc, graph, law, backend=None, log=True, link_delay="scenario",
-                 stream=sys.stderr):
+                 stream=None, progress=None):
+        stream = sys.stderr if stream is None else stream
         from .simulate import check_backend
         self.scenario, self.graph, self.law = sc, graph, law
         self.backend = check_backend(backend or sc.simulation.backend)
-        make = make_builder(sc, graph, law, log=log, link_delay=link_delay)
+        # progress: the build's and the compilation's lines (after ~2 s by default)
+        make = make_builder(sc, graph, law, log=log, link_delay=link_delay,
+                            progress=progress, stream=stream)
         self.compiled = None
         if self.backend == "compiled":
             from .compiled import CompileError, compile_loop
             hold = link_hold(sc) if link_delay == "scenario" else link_delay
             key = formation_key(sc) + f"\nlog: {log}\nheld: {hold is not None}\n"
             try:
-                self.compiled = compile_loop(make, key=key)
+                self.compiled = compile_loop(make, key=key, progress=progress)
             except CompileError as e:
                 stream.write(f"se3drake: {e}; running the diagram backend instead\n")
                 self.backend = "diagram"
@@ -631,7 +669,7 @@ class FormationRunResult:
 
 
 def run_formation(sc: FormationScenario, duration=None, backend=None, *, partial=True,
-                  max_wall_time=None, progress=None, stream=sys.stderr, states=None,
+                  max_wall_time=None, progress=None, stream=None, states=None,
                   graph=None, law=None, runner=None, log=True) -> FormationRunResult:
     """Simulate a formation under a :class:`~se3drake.watch.RunWatch` (divergence: the
     formation error past ``divergence_factor * max(initial error, 1 m)``).
@@ -651,7 +689,8 @@ def run_formation(sc: FormationScenario, duration=None, backend=None, *, partial
     sim = sc.simulation
     T = check_duration(float(sim.duration if duration is None else duration),
                        "simulation.duration" if duration is None else "duration")
-    runner = runner or FormationRunner(sc, graph, law, backend=backend, stream=stream)
+    runner = runner or FormationRunner(sc, graph, law, backend=backend, stream=stream,
+                                       progress=progress)
     simulator = Simulator(runner.diagram)
     configure(simulator, sim)
     ctx = simulator.get_mutable_context()
@@ -668,7 +707,7 @@ def run_formation(sc: FormationScenario, duration=None, backend=None, *, partial
                      stop_on_divergence=sim.stop_on_divergence,
                      max_wall_time=sim.max_wall_time if max_wall_time is None
                      else max_wall_time, max_steps=sim.max_steps, progress=progress,
-                     stream=stream)
+                     stream=stream, max_log_memory=sim.max_log_memory)
     def reword(why):
         return why.replace("position error", "formation error")
 
@@ -841,10 +880,11 @@ def plot_formation_run(out_dir, res: FormationRunResult, name="formation.png"):
 
 
 def write_formation_outputs(res: FormationRunResult, out_dir, plots=True, meshcat=False,
-                            force=False, stream=sys.stderr, csv=True, extra=None):
+                            force=False, stream=None, csv=True, extra=None):
     """trajectory.csv (unless ``csv`` is False), summary.json (last, strict JSON),
     formation.png and with ``meshcat`` animation.html, staged and renamed into place;
     ``extra``: {file name: text} written beside them (the same staging)."""
+    stream = sys.stderr if stream is None else stream
     from .scenario import _first_line
     from .simulate import csv_text, output_dir
     out = output_dir(out_dir, force)

@@ -25,16 +25,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def _floats(v):
+    """A vector as a plain list of floats (for messages)."""
+    return [float(x) for x in np.asarray(v, dtype=float).reshape(-1)]
+
+
 @dataclass
 class ConstantHeading:
     """Constant heading direction ``h`` (inertial frame); b1d is its projection."""
     direction: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
 
     def check(self):
+        from .attitude_extraction import MIN_HEADING
         h = np.asarray(self.direction, dtype=float).reshape(-1)
         if h.size != 3 or not np.all(np.isfinite(h)) or np.linalg.norm(h) < 1e-9:
-            raise ValueError(f"ConstantHeading.direction must be a nonzero 3-vector, got "
-                             f"{self.direction!r}")
+            raise ValueError(f"heading (!ConstantHeading).direction must be a nonzero "
+                             f"3-vector, got {self.direction!r}")
+        if np.linalg.norm(h[:2]) < MIN_HEADING * np.linalg.norm(h):
+            raise ValueError(
+                f"heading (!ConstantHeading).direction = {_floats(h)} is vertical (along "
+                "e3, the thrust at hover): b1d, its projection normal to the thrust, is "
+                "undefined at hover; give it a horizontal part (e.g. [1.0, 0.0, 0.0])")
         self._h = h / np.linalg.norm(h)
         self._zero = np.zeros(3)
         return self
@@ -55,16 +66,21 @@ class LookAtPoint:
     def check(self):
         p = np.asarray(self.point, dtype=float).reshape(-1)
         if p.size != 3 or not np.all(np.isfinite(p)):
-            raise ValueError(f"LookAtPoint.point must be a 3-vector, got {self.point!r}")
+            raise ValueError(f"heading (!LookAtPoint).point must be a 3-vector, got "
+                             f"{self.point!r}")
         self._p = p
         return self
 
     def hover_heading(self, target_position):
-        h = self._p - np.asarray(target_position, dtype=float)
+        target = np.asarray(target_position, dtype=float).reshape(-1)
+        h = self._p - target
         if np.linalg.norm(h[:2]) < 1e-6:
             raise ValueError(
-                f"LookAtPoint: the point {self._p.tolist()} is straight above or below the "
-                f"target {list(target_position)}: the heading at hover is undefined")
+                f"heading (!LookAtPoint).point = {_floats(self._p)} is straight above or "
+                f"below (or at) the hover "
+                f"point {_floats(target)}: the heading at hover is vertical (along the "
+                "thrust), b1d is undefined; move the point off the vertical through the "
+                "hover point")
         return h
 
     def heading_jet(self, x):

@@ -15,7 +15,18 @@ name                   default      what it bounds
 ``MAX_SAMPLES``        1e6          Monte Carlo / robustness samples of one study
 ``SAMPLE_CHUNK``       1000         samples drawn at once (they are drawn lazily)
 ``MAX_WORKERS``        the CPUs     worker processes (``--oversubscribe`` lifts it)
+``MAX_LOG_MEMORY``     128 MiB      bytes of logged samples one run may hold (every
+                                    log row: time + values, 8 bytes each; about
+                                    700 000 steps of a single vehicle, whose run
+                                    then peaks near 1 GB with its outputs).  Past it
+                                    the run stops (``"status": "stopped"``, exit 5)
+                                    with what it logged; ``simulation.max_log_memory``
+                                    lowers it per scenario
+``MAX_FILE_SIZE``      10 MB        bytes of one scenario or vehicle file
 =====================  ===========  ===============================================
+
+Unlike the others, ``MAX_LOG_MEMORY`` is a budget checked during the run (by
+:class:`se3drake.watch.RunWatch`, every few steps), not an input error.
 """
 
 from __future__ import annotations
@@ -28,6 +39,8 @@ DEFAULTS = {
     "MAX_EVENTS": 1e8,
     "MAX_SAMPLES": 1e6,
     "SAMPLE_CHUNK": 1000,
+    "MAX_LOG_MEMORY": float(128 * 2 ** 20),
+    "MAX_FILE_SIZE": 10e6,
 }
 
 
@@ -56,3 +69,12 @@ def limit(name: str) -> float:
         from .errors import InputError
         raise InputError(f"environment variable SE3DRAKE_{name} must be > 0, got {env!r}")
     return v
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes for a message: ``256 MiB``, ``1.5 GiB``, ``900 bytes``."""
+    n = float(n)
+    for unit, size in (("GiB", 2 ** 30), ("MiB", 2 ** 20), ("KiB", 2 ** 10)):
+        if n >= size:
+            return f"{n / size:.4g} {unit}"
+    return f"{n:.0f} bytes"

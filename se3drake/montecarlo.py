@@ -25,6 +25,15 @@ Sampling
     :func:`draw_initial_conditions`, which draws them all at once, but a study of a
     million samples never holds a million initial states.
 
+A scenario with a reference (``reference:``, a tracking file)
+    The study then tests the tracking loop: positions are drawn around x_d(0) (xbar
+    stands for it above), and a sample's errors are the tracking errors of
+    ``se3drake simulate``, |x - x_d(t)| (and, at the end, the attitude error to the
+    extraction's R_d(T)), never the distance to a ``target_position`` the loop does not
+    use.  ``montecarlo.json`` says what the errors are measured against
+    (``measured_against``).  The unwinding comparison starts at a hover point, so it
+    needs a regulation scenario.
+
 Classification and the runs (:mod:`se3drake.montecarlo_runner`)
     Each sample runs on a :class:`~se3drake.montecarlo_runner.SampleRunner`: the
     scenario's diagram built once per process and reset for every sample; a sample
@@ -165,7 +174,7 @@ def draw_initial_conditions(scenario: Scenario, samples: int, seed: int,
     ``angular_velocity``.  Sample k does not depend on ``samples``.
     """
     rng = np.random.default_rng(seed)
-    xbar = np.asarray(scenario.target_position, dtype=float)
+    xbar = goal_point(scenario)
     out = []
     for k in range(int(samples)):
         Q = uniform_quaternion(rng)
@@ -176,6 +185,19 @@ def draw_initial_conditions(scenario: Scenario, samples: int, seed: int,
                     "quaternion": Q.tolist(), "attitude": quat_to_rotation(Q).tolist(),
                     "angular_velocity": w.tolist()})
     return out
+
+
+def goal_point(scenario: Scenario) -> np.ndarray:
+    """The centre of the sampled positions: x_d(0), where the errors are measured from
+    (the target, a !Hover reference's point, or a moving reference's start)."""
+    from .simulate import target_function
+    return np.asarray(target_function(scenario)(0.0), dtype=float)
+
+
+def measured_against(scenario: Scenario) -> str:
+    """What a sample's position error is measured against, in words (the report's)."""
+    from .compare import goal_text
+    return goal_text(scenario)
 
 
 def _draw_one(rng, xbar, k, position_range, velocity_range, rate_range) -> Dict[str, Any]:
@@ -201,7 +223,7 @@ def iter_initial_conditions(scenario: Scenario, samples: int, seed: int,
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
     rng = np.random.default_rng(seed)
-    xbar = np.asarray(scenario.target_position, dtype=float)
+    xbar = goal_point(scenario)
     k, n = 0, int(samples)
     while k < n:
         m = min(chunk, n - k)
@@ -608,6 +630,11 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
                           if interrupted else None),
         "representation": scenario.vehicle.representation,
         "tracker": _tracker_label(scenario),
+        # the errors (convergence, settling, excursion) are to x_d(t): the reference's
+        # when the scenario tracks one (None: regulation to target_position)
+        "reference": (None if scenario.reference is None
+                      else type(scenario.reference).__name__),
+        "measured_against": measured_against(scenario),
         "samples": n,
         "requested_samples": requested,
         "finished_samples": n,

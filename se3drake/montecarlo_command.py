@@ -40,8 +40,8 @@ from .limits import cpu_count, limit
 from .validation import check_positive, check_seed
 
 #: the keys of ``montecarlo.json`` the command prints (stdout, JSON).
-SHOWN = ("status", "samples", "requested_samples", "converged", "converged_fraction",
-         "raised", "diverged", "budget_exceeded", "workers", "wall_time_s",
+SHOWN = ("status", "measured_against", "samples", "requested_samples", "converged",
+         "converged_fraction", "raised", "diverged", "budget_exceeded", "workers", "wall_time_s",
          "simulations_per_minute", "settling_time_s", "max_excursion_m", "rss_mb_first",
          "rss_mb_last", "rss_mb_max")
 
@@ -83,12 +83,14 @@ def check_options(args):
     d = getattr(args, "duration", None)
     if d is not None:
         check_duration(d, "--duration")
-    for option, name in (("--position-range", "position_range"),
-                         ("--velocity-range", "velocity_range"),
-                         ("--rate-range", "rate_range")):
+    from .validation import check_magnitude
+    for option, name, unit in (("--position-range", "position_range", "m"),
+                               ("--velocity-range", "velocity_range", "m/s"),
+                               ("--rate-range", "rate_range", "rad/s")):
         value = getattr(args, name, None)
         if value is not None:
             check_positive(value, option, allow_zero=True)
+            check_magnitude(value, option, unit)     # the drawn states stay sane
     w = getattr(args, "max_wall_time", None)
     if w is not None and not (w > 0):
         raise InputError(f"--max-wall-time must be > 0 (s), got {w!r}")
@@ -142,6 +144,11 @@ def main(args) -> int:
     if compare_unwinding and sc.tracker.representation != "quaternion":
         raise InputError("--compare-unwinding needs a quaternion loop (QuaternionPD "
                          f"tracker); {args.scenario} has {type(sc.tracker).__name__}")
+    from .simulate import _hovers
+    if compare_unwinding and not _hovers(sc):
+        raise InputError(f"--compare-unwinding starts at rest at a hover point; "
+                         f"{args.scenario}: reference (!{type(sc.reference).__name__}) "
+                         "moves (run the comparison on a regulation scenario)")
     workers, notice = settle_workers(getattr(args, "workers", None), samples,
                                      bool(getattr(args, "oversubscribe", False)))
     if notice:

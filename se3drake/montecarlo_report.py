@@ -102,12 +102,19 @@ def summary_markdown(result: Dict[str, Any], heading="#") -> List[str]:
         lines += [f"**Status: {status}** ({r.get('status_reason') or ''}): "
                   f"{r['samples']} of {r.get('requested_samples', r['samples'])} samples "
                   "finished; the figures below are over the finished samples only.", ""]
+    # a tracking study's errors are to x_d(t) and R_d(t), a regulation study's to xbar
+    moving = r.get("reference") not in (None, "Hover")
+    x0, xe, att = (("x_d(0)", "x_d(t)", "R_d(T)") if moving else ("xbar", "xbar", "hover"))
+    if moving:
+        lines += [f"Tracking study: every error is measured against "
+                  f"{r.get('measured_against')}.", ""]
     lines += [
               f"{r['samples']} samples (seed {r['seed']}), {r['representation']} plant, "
-              f"{r['tracker']}; attitudes uniform on SO(3), x in xbar ± {r['position_range_m']:g} m, "
+              f"{r['tracker']}; attitudes uniform on SO(3), x in {x0} ± {r['position_range_m']:g} m, "
               f"v in ± {r['velocity_range_mps']:g} m/s, Omega in ± {r['rate_range_radps']:g} rad/s; "
               f"{r['duration_s']:g} s each, `{r['integrator']}` at accuracy {r['accuracy']:g}. "
-              f"Converged: final ‖x − xbar‖ < {r['position_tol_m']:g} m and attitude error "
+              f"Converged: final ‖x − {xe}‖ < {r['position_tol_m']:g} m and attitude error "
+              + (f"to {att} " if moving else "") +
               f"< {r['attitude_tol_rad']:g} rad, having run the whole duration (never raised, "
               "diverged or ran out of its wall-clock budget).", "",
               f"* **converged: {r['converged']} / {r['samples']} "
@@ -127,7 +134,7 @@ def summary_markdown(result: Dict[str, Any], heading="#") -> List[str]:
               f"{_fmt(r['rss_mb_growth'], 2)} MB; diagrams built: {r['diagrams_built']}", "",
               "| quantity | n | min | median | p90 | max |", "|---|---|---|---|---|---|",
               _dist_row("settling time, converged", r["settling_time_s"], "s"),
-              _dist_row("max ‖x − xbar‖ over the run", r["max_excursion_m"], "m"),
+              _dist_row(f"max ‖x − {xe}‖ over the run", r["max_excursion_m"], "m"),
               _dist_row("rotation angle travelled ∫‖Ω‖dt", r["angle_travelled_rad"], "rad"),
               _dist_row("integrator steps", r["steps"], "–"),
               _dist_row("wall time per sample", r["sample_wall_s"], "s"), ""]

@@ -13,6 +13,9 @@ Classification
     (``max_excursion_m``), the rotation angle travelled (the integral of
     ``|Omega| dt``), the integrator steps and, for the quaternion loop, the scalar
     part ``eta`` of the quaternion error ``Q_d^-1 Q`` at the start and at the end.
+    With a moving reference (a tracking file) xbar is x_d(t), the reference at each
+    time, and the hover attitude is the extraction's R_d(T) at the end: the errors are
+    the tracking errors of ``se3drake simulate``, not distances to ``target_position``.
     Each failure is written with its initial state to ``montecarlo.json`` and as a
     ready-to-run scenario file in ``DIR/failures/`` (``se3drake simulate`` on it
     replays the same run: the integration below is the one of
@@ -52,6 +55,7 @@ One diagram per process
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Any, Dict, Optional
 
@@ -60,7 +64,8 @@ from pydrake.systems.analysis import Simulator
 
 from .geometry import quat_to_rotation, rotation_angle
 from .scenario import InitialCondition, Scenario, validate
-from .simulate import SETTLING_RADIUS, LoopRunner, configure_simulator, hover_attitude
+from .simulate import (SETTLING_RADIUS, LoopRunner, _hovers, configure_simulator,
+                       hover_attitude, reference_positions, target_function)
 
 #: Final ||x - xbar|| below this (m) counts as converged.
 POSITION_TOL = SETTLING_RADIUS
@@ -150,7 +155,14 @@ class SampleRunner:
         self.reference_port = self.runner.output_port("extraction", "attitude_reference")
         self.extraction_context = self.reference_port.get_system().GetMyContextFromRoot(
             self.context)
-        self.xbar = np.asarray(scenario.target_position, dtype=float)
+        # The goal the errors are measured to: x_d(t), the tracking error of ``se3drake
+        # simulate`` (a constant x_d = xbar without a moving reference: the target, or a
+        # !Hover reference's point, which the loop regulates to instead of target_position).
+        self.goal = target_function(scenario)
+        self.xbar = np.asarray(self.goal(0.0), dtype=float)
+        #: a moving reference: x_d(t) and the attitude reference R_d(t) change with time,
+        #: so the final errors are to x_d(T) and R_d(T) (no hover attitude to compare to).
+        self.moving = not _hovers(scenario)
         self.Rbar = hover_attitude(scenario)
         self.quaternion = self.plant.representation == "quaternion"
         self.quaternion_reference = scenario.extraction.representation == "quaternion"
@@ -203,7 +215,7 @@ class SampleRunner:
         sim = self.scenario.simulation
         return RunWatch(self.duration,
                         position=lambda c: self.runner.plant_state(c)[0:3],
-                        target=self.xbar, x0=ic["position"],
+                        target=self.goal, x0=ic["position"],
                         divergence_factor=sim.divergence_factor,
                         stop_on_divergence=sim.stop_on_divergence,
                         max_wall_time=(self.max_wall_time if max_wall_time is None
@@ -263,14 +275,22 @@ class SampleRunner:
         if len(t) == 0:
             S = native.reshape(1, -1)
             t = np.zeros(1)
-        dist = np.linalg.norm(S[:, 0:3] - self.xbar, axis=1)
+        xd = reference_positions(self.scenario, t) if self.moving else self.xbar
+        dist = np.linalg.norm(S[:, 0:3] - xd, axis=1)
         Rf = self.plant.rotation_from_state(S[-1])
+        if self.moving:
+            # R_d(T) of the extraction at the end, against R at the same time (the
+            # context's state: the last logged sample may be a log period earlier)
+            err_f, eta_f = self._reference_error(self.runner.plant_state(self.context))
+            att_f = math.inf if err_f is None else err_f
+        else:
+            att_f, eta_f = rotation_angle(self.Rbar.T @ Rf), None
         W = np.linalg.norm(S[:, self._om], axis=1)
         from .plots import settling_time
         settling = settling_time(t, dist, SETTLING_RADIUS)
         rec.update({
             "final_position_error_m": float(dist[-1]),
-            "final_attitude_error_rad": rotation_angle(self.Rbar.T @ Rf),
+            "final_attitude_error_rad": att_f,
             "final_speed_mps": float(np.linalg.norm(S[-1, 3:6])),
             "final_rate_radps": float(W[-1]),
             "initial_distance_m": float(dist[0]),
@@ -280,7 +300,9 @@ class SampleRunner:
             "initial_attitude_error_rad": err0,
             "initial_eta": eta0,
         })
-        if self.quaternion and self.Qbar is not None:
+        if self.quaternion and self.moving and eta_f is not None:
+            rec["final_eta"] = eta_f                    # scalar part of Q_d(T)^-1 Q
+        elif self.quaternion and self.Qbar is not None and not self.moving:
             Qf = S[-1, self._att] / np.linalg.norm(S[-1, self._att])
             rec["final_eta"] = float(self.Qbar @ Qf)    # scalar part of Qbar^-1 Q
         rec["status"] = status
@@ -294,7 +316,8 @@ class SampleRunner:
         elif status == "stopped":
             rec["reason"] = f"stopped at t = {rec['t_end_s']:.6g} s of {T:g} s: {why}"
         elif not rec["converged"]:
-            rec["reason"] = (f"not converged after {T:g} s: |x - xbar| = "
+            rec["reason"] = (f"not converged after {T:g} s: "
+                             f"|x - {'x_d(T)' if self.moving else 'xbar'}| = "
                              f"{rec['final_position_error_m']:.3g} m (tol {POSITION_TOL:g}), "
                              f"attitude error {rec['final_attitude_error_rad']:.3g} rad "
                              f"(tol {ATTITUDE_TOL:g})")

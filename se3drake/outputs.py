@@ -11,6 +11,13 @@ Every verb that writes files (``simulate``, ``compare``, ``linearize``,
   (:class:`~se3drake.errors.InputError`, exit code 2) unless ``force=True``
   (``--force``); even then only the tool's own file names are replaced and no
   other file is touched.
+* The manifest is never trusted for paths: only plain relative paths of files under
+  the folder (no ``..``, not absolute, no NUL, neither a symlink nor under one) are
+  ever replaced or removed.  A manifest listing anything else is refused by
+  :func:`prepare` (InputError naming the manifest and the entry); a manifest that is not
+  valid JSON counts as a file the tool did not write (``--force`` then removes nothing
+  it lists).  Nothing is written through a symlinked sub-folder, and an ``--out`` under
+  a kernel pseudo-filesystem (``/proc``, ``/sys``, ``/dev``) is refused.
 * Files are written to a staging folder inside ``--out`` and renamed into place
   by :meth:`OutputDir.commit`: the previous run's summary goes first, the new
   summary comes last, and files of the previous run that this run did not write
@@ -30,6 +37,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional
@@ -100,22 +108,131 @@ def strict_json(obj, indent=2) -> str:
     return json.dumps(clean, indent=indent, allow_nan=False) + "\n"
 
 
-def _read_manifest(folder: Path) -> List[str]:
+def _name_problem(name) -> Optional[str]:
+    """Why ``name`` is not a plain relative file path (``a/b.csv``: no ``..``, ``.`` or
+    empty component, not absolute, no NUL), or None."""
+    if not isinstance(name, str):
+        return f"is a {type(name).__name__}, not a file name"
+    if name == "":
+        return "is empty"
+    if "\x00" in name:
+        return "holds a NUL character"
+    if name.startswith("/") or os.path.isabs(name):
+        return "is an absolute path"
+    parts = name.split("/")
+    if ".." in parts:
+        return "climbs out of the folder (a '..' component)"
+    if any(part in ("", ".") for part in parts):
+        return "is not a plain relative path (an empty or '.' component)"
+    return None
+
+
+def _entry_problem(folder: Path, name) -> Optional[str]:
+    """Why the file ``name`` (relative to ``folder``) may not be replaced or removed by
+    the tool, or None: not a plain relative path, a symlink, under a symlinked folder,
+    or resolving outside ``folder``."""
+    why = _name_problem(name)
+    if why is not None:
+        return why
+    parts = name.split("/")
+    cur = Path(folder)
+    for i, part in enumerate(parts):
+        cur = cur / part
+        try:
+            st = os.lstat(cur)
+        except (FileNotFoundError, NotADirectoryError):
+            break                       # absent: nothing there to replace or remove
+        except OSError as e:
+            return f"cannot be checked ({e.strerror})"
+        if stat.S_ISLNK(st.st_mode):
+            return ("is a symlink" if i == len(parts) - 1 else
+                    f"goes through the symlink {'/'.join(parts[:i + 1])}")
+        if i < len(parts) - 1 and not stat.S_ISDIR(st.st_mode):
+            break                       # under a file: cannot exist
+    real_folder = os.path.realpath(folder)
+    real = os.path.realpath(os.path.join(folder, name))
+    if os.path.commonpath([real_folder, real]) != real_folder:
+        return "resolves outside the folder"
+    return None
+
+
+def _load_manifest(folder: Path):
+    """``(entries, why)``: the manifest's ``files`` list as it is (not checked), and why
+    the manifest cannot be used (None when it is absent or readable)."""
+    mf = Path(folder) / MANIFEST
     try:
-        data = json.loads((folder / MANIFEST).read_text())
-        return [str(f) for f in data.get("files", [])]
-    except (OSError, ValueError, AttributeError):
-        return []
+        st = os.lstat(mf)
+    except (FileNotFoundError, NotADirectoryError):
+        return [], None
+    except OSError as e:
+        return [], f"cannot be read ({e.strerror})"
+    if stat.S_ISLNK(st.st_mode):
+        return [], "is a symlink, not a manifest se3drake wrote"
+    if not stat.S_ISREG(st.st_mode):
+        return [], "is not a regular file"
+    try:
+        data = json.loads(mf.read_text(encoding="utf-8"))
+    except OSError as e:
+        return [], f"cannot be read ({e.strerror})"
+    except ValueError:                  # JSONDecodeError, UnicodeDecodeError
+        return [], "is not valid JSON"
+    if not isinstance(data, dict) or not isinstance(data.get("files"), list):
+        return [], 'has no "files" list'
+    return data["files"], None
+
+
+def _read_manifest(folder: Path) -> List[str]:
+    """The manifest's entries that the tool may replace or remove (plain relative paths
+    of files under ``folder``, not through a symlink); any other entry is left out."""
+    entries, _ = _load_manifest(folder)
+    return [n for n in entries if _entry_problem(Path(folder), n) is None]
+
+
+def _check_manifest(folder: Path, option: str = "--out"):
+    """``(own, why)``: the manifest's entries and why it cannot be used (corrupt: None
+    when fine); InputError naming the manifest and the entry if an entry is not a plain
+    relative path of a file under ``folder``."""
+    entries, why = _load_manifest(folder)
+    for i, name in enumerate(entries):
+        bad = _entry_problem(Path(folder), name)
+        if bad is not None:
+            raise InputError(
+                f"{option} {folder}: the manifest {Path(folder) / MANIFEST} lists "
+                f"files[{i}] = {name!r}, which {bad}; se3drake only replaces or removes "
+                "plain relative paths under the folder: remove that entry (or the "
+                "manifest) and rerun")
+    return [str(n) for n in entries], why
+
+
+def _walk_files(folder: Path):
+    """Relative paths of everything in ``folder`` but folders, recursively, symlinks
+    (to files or folders) included and never followed; the staging folders left out."""
+    out = []
+
+    def walk(d: Path, rel: str):
+        try:
+            entries = sorted(os.scandir(d), key=lambda e: e.name)
+        except OSError:
+            return
+        for e in entries:
+            r = f"{rel}{e.name}"
+            if not rel and e.name.startswith(_STAGING_PREFIX):
+                continue
+            if e.is_dir(follow_symlinks=False):
+                walk(Path(e.path), r + "/")
+            else:
+                out.append(r)
+
+    walk(Path(folder), "")
+    return out
 
 
 def _foreign_files(folder: Path, own: Iterable[str]) -> List[str]:
-    """Files (relative paths, recursively) in ``folder`` that the manifest does not list."""
+    """Files (relative paths, recursively; a symlink counts as a file) in ``folder``
+    that the manifest does not list."""
     own = set(own) | {MANIFEST}
     out = []
-    for p in sorted(folder.rglob("*")):
-        rel = p.relative_to(folder).as_posix()
-        if rel.startswith(_STAGING_PREFIX) or p.is_dir():
-            continue
+    for rel in _walk_files(folder):
         if rel not in own:
             out.append(rel)
             if len(out) > 5:      # enough to refuse and to name a few
@@ -123,11 +240,50 @@ def _foreign_files(folder: Path, own: Iterable[str]) -> List[str]:
     return out
 
 
+def _pseudo_filesystem(p: Path) -> Optional[str]:
+    """The kernel pseudo-filesystem (``/proc``, ``/sys``, ``/dev``) ``p`` would be in
+    (after symlinks), or None."""
+    real = os.path.realpath(p)
+    for root in _PSEUDO_ROOTS:
+        if real == root or real.startswith(root + "/"):
+            if root == "/dev" and (real == "/dev/shm" or real.startswith("/dev/shm/")):
+                return None             # tmpfs: an ordinary place for files
+            return root
+    try:                                # the same kinds of filesystem mounted elsewhere
+        best, kind = "", None
+        with open("/proc/self/mounts", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                fields = line.split()
+                if len(fields) < 3:
+                    continue
+                mnt = fields[1].replace("\\040", " ")
+                if (real == mnt or real.startswith(mnt.rstrip("/") + "/")) \
+                        and len(mnt) >= len(best):
+                    best, kind = mnt, fields[2]
+        if kind in _PSEUDO_FS_TYPES:
+            return f"{best} ({kind})"
+    except OSError:
+        pass
+    return None
+
+
+_PSEUDO_ROOTS = ("/proc", "/sys", "/dev")
+_PSEUDO_FS_TYPES = {"proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2", "debugfs",
+                    "securityfs", "tracefs", "pstore", "bpf", "configfs", "fusectl",
+                    "mqueue", "binfmt_misc", "efivarfs", "nsfs"}
+
+
 def check_out_path(out, option="--out") -> Path:
     """``out`` as a Path, or InputError if it cannot be an output folder."""
     if out is None or str(out).strip() == "":
         raise InputError(f"{option} is empty: give a folder name (e.g. {option} out)")
+    if "\x00" in str(out):
+        raise InputError(f"{option} {out!r}: holds a NUL character, not a folder name")
     p = Path(out)
+    pseudo = _pseudo_filesystem(p)
+    if pseudo is not None:
+        raise InputError(f"{option} {out}: is under {pseudo}, a kernel pseudo-filesystem, "
+                         "not a place for output files; choose a folder on a disk")
     for parent in [p] + list(p.parents):
         if parent.exists() and not parent.is_dir():
             what = "is a file" if parent == p else f"is under the file {parent}"
@@ -173,7 +329,10 @@ class OutputDir:
         except OSError as e:
             raise InputError(f"{self.option} {p}: cannot write into the folder "
                              f"({e.strerror})") from e
-        foreign = _foreign_files(p, _read_manifest(p))
+        own, corrupt = _check_manifest(p, self.option)    # InputError on a hostile entry
+        foreign = _foreign_files(p, own)
+        if corrupt is not None:         # not trusted: the folder holds foreign files
+            foreign = [f"{MANIFEST} ({corrupt})"] + [f for f in foreign if f != MANIFEST]
         if foreign and not self.force:
             shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
             raise InputError(
@@ -192,6 +351,9 @@ class OutputDir:
     def path_for(self, name: str) -> Path:
         """A staged path for ``name`` (relative; sub-folders are created); the file
         counts as written by this run."""
+        why = _name_problem(name)
+        if why is not None:
+            raise ValueError(f"output file name {name!r} {why}")
         target = self.staging / name
         target.parent.mkdir(parents=True, exist_ok=True)
         if name not in self._written:
@@ -229,21 +391,27 @@ class OutputDir:
         """Move the staged files into place: the old summary is removed first, the new
         one is renamed last; the previous run's other files that this run did not write
         are removed (unless listed in ``keep``); the manifest lists this run's files."""
-        old = _read_manifest(self.path)
+        old = _read_manifest(self.path)          # only the entries safe to touch
+        for name in self._written:               # nothing written through a symlink
+            why = _write_problem(self.path, name)
+            if why is not None:
+                raise InputError(f"{self.option} {self.path}: cannot write {name}: {why}; "
+                                 "nothing was written")
         if summary_name is not None and summary_name in old \
-                and (self.path / summary_name).exists():
+                and os.path.lexists(self.path / summary_name):
             (self.path / summary_name).unlink()
         names = [n for n in self._written if n != summary_name]
         for name in names:
             dst = self.path / name
-            dst.parent.mkdir(parents=True, exist_ok=True)
+            _make_parents(self.path, name, self.option)
             os.replace(self.staging / name, dst)
         keep = set(keep)
         for name in old:
             if name in self._written or name in keep or name == MANIFEST:
                 continue
             stale = self.path / name
-            if stale.is_file():
+            if _entry_problem(self.path, name) is None and stale.is_file() \
+                    and not stale.is_symlink():
                 stale.unlink()
         files = list(self._written) + [k for k in keep if k not in self._written]
         atomic_write_text(self.path / MANIFEST, json.dumps({"files": files}, indent=1) + "\n")
@@ -257,6 +425,47 @@ class OutputDir:
         if self._staging is not None:
             shutil.rmtree(self._staging, ignore_errors=True)
             self._staging = None
+
+
+def _write_problem(folder: Path, name: str) -> Optional[str]:
+    """Why the staged file ``name`` cannot be renamed to ``folder / name`` without
+    going through a symlink or replacing a folder, or None.  (A symlink at ``name``
+    itself is fine: the rename replaces the link, not what it points to.)"""
+    why = _name_problem(name)
+    if why is not None:
+        return f"the name {why}"
+    parts = name.split("/")
+    cur = Path(folder)
+    for i, part in enumerate(parts):
+        cur = cur / part
+        try:
+            st = os.lstat(cur)
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        last = i == len(parts) - 1
+        if last:
+            return "a folder is in the way" if stat.S_ISDIR(st.st_mode) else None
+        if stat.S_ISLNK(st.st_mode):
+            return f"{'/'.join(parts[:i + 1])} is a symlink (se3drake never writes through one)"
+        if not stat.S_ISDIR(st.st_mode):
+            return f"{'/'.join(parts[:i + 1])} is a file, not a folder"
+    return None
+
+
+def _make_parents(folder: Path, name: str, option: str = "--out"):
+    """Create the sub-folders of ``name`` under ``folder`` one by one, never through a
+    symlink (InputError if one is found)."""
+    parts = name.split("/")[:-1]
+    cur = Path(folder)
+    for i, part in enumerate(parts):
+        cur = cur / part
+        try:
+            os.mkdir(cur)
+        except FileExistsError:
+            pass
+        if os.path.islink(cur) or not cur.is_dir():
+            raise InputError(f"{option} {folder}: cannot write {name}: "
+                             f"{'/'.join(parts[:i + 1])} is not a plain folder")
 
 
 def prepare(out, force: bool = False, option: str = "--out") -> OutputDir:
@@ -305,13 +514,41 @@ def check_report_file(path, force: bool = False, option: str = "--out") -> Path:
     return p
 
 
+#: the folder holding the ``se3drake`` package: a checkout when it holds the project's
+#: ``pyproject.toml`` and ``analysis/`` (the reports of record live there).
+_PACKAGE_PARENT = Path(__file__).resolve().parent.parent
+
+
+def checkout_root() -> Optional[Path]:
+    """The repository checkout the package runs from, or None (an installed package)."""
+    root = _PACKAGE_PARENT
+    if (root / "pyproject.toml").is_file() and (root / "analysis").is_dir():
+        return root
+    return None
+
+
+def report_path(out, default: str) -> Path:
+    """Where a single-file report goes, as an absolute path.  An explicit ``out`` is
+    taken as the user gave it: a relative path is relative to the current folder (not to
+    the package).  Without one (None), ``default`` (e.g. ``analysis/benchmarks.md``) is
+    the report of record in the checkout the package runs from, or relative to the
+    current folder for an installed package."""
+    if out is None:
+        root = checkout_root()
+        return (root / default) if root is not None else Path.cwd() / default
+    if str(out).strip() == "":
+        return out                      # check_report_file names the empty option
+    return Path(os.path.abspath(out))
+
+
 def own_files(folder) -> List[str]:
     """The files the tool wrote in ``folder`` (its manifest)."""
     return _read_manifest(Path(folder))
 
 
 __all__ = ["MANIFEST", "OutputDir", "prepare", "strict_json", "atomic_write_text",
-           "atomic_write_bytes", "check_out_path", "own_files", "write_staged", "InputError"]
+           "atomic_write_bytes", "check_out_path", "own_files", "write_staged", "InputError",
+           "report_path", "checkout_root"]
 
 
 def summary_status(status: str, reason: Optional[str] = None) -> Dict[str, Any]:

@@ -168,8 +168,10 @@ class PathScenario:
 
 
 def is_path_scenario_text(text: str) -> bool:
-    """True when the YAML text has a top-level ``path:`` key."""
-    return any(line.startswith("path:") for line in text.splitlines())
+    """True when the YAML text has a top-level ``path`` key and is not a formation
+    (block or flow style: :func:`se3drake.kinds.scenario_kind`)."""
+    from .kinds import scenario_kind
+    return scenario_kind(text) == "path"
 
 
 class PathScenarioError(InputError):
@@ -190,7 +192,7 @@ def _count(values, n, key, what="numbers"):
 
 def _check_path_block(p):
     """The path block's parameters in range, and its expression profiles parsed."""
-    from .validation import check_positive
+    from .validation import check_magnitude, check_positive
     key = f"path (!{type(p).__name__})"
     if isinstance(p, (HorizontalCircle, TiltedCircle)):
         check_positive(p.radius, f"{key}.radius")
@@ -205,6 +207,10 @@ def _check_path_block(p):
                              f"circle's plane), got {list(p.normal)!r}")
     else:
         _count(p.center, 2, f"{key}.center", "numbers (the centre x1, x2, m)")
+    check_magnitude(p.center, f"{key}.center")
+    for name in ("radius", "a", "b", "height"):
+        if hasattr(p, name):
+            check_magnitude(getattr(p, name), f"{key}.{name}")
     if p.alpha_expr is None and p.speed == 0:
         raise InputError(f"{key}.speed must be non-zero (m/s; its sign is the direction of "
                          f"travel along C), got {p.speed!r}")
@@ -222,7 +228,8 @@ def validate_path_scenario(sc: PathScenario, duration=None) -> PathScenario:
     max_step, log_period, budgets, backend).  ``duration`` is a ``--duration``
     override.  Raises InputError (a ValueError) naming the key path and the value."""
     from .compiled import BACKENDS
-    from .validation import check_inertia, check_numbers, check_positive, check_simulation
+    from .validation import (MAGNITUDE_UNITS, check_inertia, check_magnitude, check_numbers,
+                             check_positive, check_simulation)
     check_numbers(sc)
     v = sc.vehicle
     check_positive(v.mass, "vehicle.mass")
@@ -244,6 +251,8 @@ def validate_path_scenario(sc: PathScenario, duration=None) -> PathScenario:
     ic = sc.initial
     for key in ("position", "velocity", "euler", "angular_velocity"):
         _count(getattr(ic, key), 3, f"initial.{key}")
+        if key in MAGNITUDE_UNITS:
+            check_magnitude(getattr(ic, key), f"initial.{key}", MAGNITUDE_UNITS[key])
     phi, theta = float(ic.euler[0]), float(ic.euler[1])
     if abs(math.cos(theta)) < MIN_COS:
         raise InputError(f"initial.euler[1] (theta) = {theta!r} rad is at the Euler-angle "
@@ -439,7 +448,7 @@ def _divergence_text(why):
             .replace("the initial distance)", "the initial distance to C, at least 1 m)"))
 
 
-def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr,
+def run_path_scenario(sc: PathScenario, duration=None, stream=None,
                       backend=None, *, partial: bool = False,
                       max_wall_time: Optional[float] = None,
                       progress: Optional[bool] = None, law=None) -> PathRunResult:
@@ -460,6 +469,7 @@ def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr,
         SingularConfigurationError: (without ``partial``) the run ended early; the
             message gives the reason, the time and the state.
     """
+    stream = sys.stderr if stream is None else stream
     from .simulate import check_backend, check_duration
     from .watch import RunWatch, advance, conclude
     law = make_law(sc) if law is None else law
@@ -515,7 +525,7 @@ def run_path_scenario(sc: PathScenario, duration=None, stream=sys.stderr,
                      max_wall_time=sim.max_wall_time if max_wall_time is None
                      else max_wall_time,
                      max_steps=sim.max_steps, progress=progress, stream=stream,
-                     state=plant_state)
+                     state=plant_state, max_log_memory=sim.max_log_memory)
     # an overflow or a division by zero in a profile stops the run where it happens
     with np.errstate(divide="raise", over="raise", invalid="raise"):
         failure = advance(simulator, T, watch, plant_state, reword=_divergence_text)
@@ -602,13 +612,14 @@ def summarize_path(res: PathRunResult):
 
 
 def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, force=False,
-                       stream=sys.stderr):
+                       stream=None):
     """Write trajectory.csv, summary.json, path_following.png (and animation.html with
     ``meshcat``) into ``out_dir``: a folder (checked as :func:`se3drake.outputs.prepare`
     does; one holding files se3drake did not write needs ``force``) or a prepared
     OutputDir.  Every file is staged and renamed into place, summary.json last; the
     JSON is strict (a non-finite number is null, listed under ``null_values``).
     A figure that cannot be drawn is reported (``plot_error``), not fatal."""
+    stream = sys.stderr if stream is None else stream
     from .scenario import _first_line
     from .simulate import csv_text, output_dir
     out = output_dir(out_dir, force)

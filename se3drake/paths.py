@@ -175,6 +175,20 @@ _OTHER_OPS = {"Mod": "%", "FloorDiv": "//", "MatMult": "@", "BitXor": "^ (use **
               "Invert": "~"}
 
 
+#: The longest profile expression (characters) and its deepest nesting: operations
+#: inside one another (``sin(-(x1 ** (2 + x2)))`` is 5 deep; a chain ``a + b - c * d``
+#: read left to right counts one level however long, so ``1 + 1 + ... + 1`` is fine).
+#: Deeper is refused (a clear error, never Python's RecursionError).
+MAX_EXPRESSION_LENGTH = 2000
+MAX_EXPRESSION_DEPTH = 100
+
+
+def _shown(text, n=80):
+    """``text`` for a message: whole when short, else its start and its length."""
+    text = str(text)
+    return repr(text) if len(text) <= n else f"{text[:n]!r}... ({len(text)} characters)"
+
+
 def expression_profile(text, key="expression"):
     """A profile ``x -> value`` from text such as ``"3 + 0.5*sin(atan2(x2, x1))"``.
 
@@ -185,30 +199,56 @@ def expression_profile(text, key="expression"):
     controller's Taylor series; in the symbolic trace of :class:`PathSpec`,
     ``abs(u)`` is written ``exp(log(u*u)/2)`` so that pydrake.symbolic's Jacobian
     has no if-then-else; it is not differentiable where u = 0).  Anything else raises
-    :class:`ProfileExpressionError` naming ``key`` and the offending token.
+    :class:`ProfileExpressionError` naming ``key`` and the offending token, as does
+    text longer than :data:`MAX_EXPRESSION_LENGTH` or nested deeper than
+    :data:`MAX_EXPRESSION_DEPTH` (a left-to-right chain ``a + b * c - d ...`` is
+    evaluated in a loop, one level however long).
     """
     if not isinstance(text, str):
-        raise ProfileExpressionError(f"{key}: expected an expression string, got {text!r}")
+        raise ProfileExpressionError(f"{key}: expected an expression string, got "
+                                     f"{_shown(text)}")
 
     def bad(what):
         return ProfileExpressionError(
-            f"{key}: {what} is not allowed in the profile expression {text!r} (allowed: "
-            "numbers, x1 x2 x3, pi, + - * / **, unary -, and the functions "
+            f"{key}: {what} is not allowed in the profile expression {_shown(text)} "
+            "(allowed: numbers, x1 x2 x3, pi, + - * / **, unary -, and the functions "
             f"{' '.join(PROFILE_FUNCTIONS)})")
 
-    if len(text) > 2000:
+    def too_deep():
+        return ProfileExpressionError(
+            f"{key}: the profile expression {_shown(text, 40)} nests too deeply (more "
+            f"than {MAX_EXPRESSION_DEPTH} operations, or 200 parentheses, inside one "
+            "another: unary minus, powers, calls, bracketed terms); write it with less "
+            "nesting")
+
+    if len(text) > MAX_EXPRESSION_LENGTH:
         raise ProfileExpressionError(f"{key}: the profile expression is too long "
-                                     f"({len(text)} > 2000 characters)")
+                                     f"({len(text)} > {MAX_EXPRESSION_LENGTH} characters)")
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as e:
-        raise ProfileExpressionError(f"{key}: cannot parse the profile expression {text!r}: "
-                                     f"{e.msg}") from None
-    except (RecursionError, MemoryError, ValueError) as e:
-        raise ProfileExpressionError(f"{key}: cannot parse the profile expression: "
-                                     f"{type(e).__name__}") from None
+        if "too many nested" in str(e.msg):
+            raise too_deep() from None
+        raise ProfileExpressionError(f"{key}: cannot parse the profile expression "
+                                     f"{_shown(text)}: {e.msg}") from None
+    except (RecursionError, MemoryError):
+        raise too_deep() from None
+    except ValueError as e:
+        raise ProfileExpressionError(f"{key}: cannot parse the profile expression "
+                                     f"{_shown(text)}: {e}") from None
 
-    def build(node):
+    def binop(node):
+        op = _BINOPS.get(type(node.op))
+        if op is None:
+            nm = type(node.op).__name__
+            raise bad(f"the operator '{_OTHER_OPS.get(nm, nm)}'")
+        return op
+
+    def build(node, depth=0):
+        # Every recursive call is one level deeper: bounded by MAX_EXPRESSION_DEPTH, so
+        # neither this nor the evaluation of the closures can exhaust Python's stack.
+        if depth > MAX_EXPRESSION_DEPTH:
+            raise too_deep()
         if isinstance(node, ast.Constant):
             v = node.value
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -223,23 +263,40 @@ def expression_profile(text, key="expression"):
                 return lambda x: x[i]
             raise bad(f"the name '{node.id}'")
         if isinstance(node, ast.BinOp):
-            op = _BINOPS.get(type(node.op))
-            if op is None:
-                nm = type(node.op).__name__
-                raise bad(f"the operator '{_OTHER_OPS.get(nm, nm)}'")
-            fa, fb = build(node.left), build(node.right)
-            return lambda x: op(fa(x), fb(x))
+            # the left spine ((a op b) op c) op d ... as a loop: a long chain such as
+            # 1 + 1 + ... + 1 is one level, not one per term
+            steps = []
+            while isinstance(node, ast.BinOp):
+                steps.append((binop(node), node.right))
+                node = node.left
+            steps.reverse()
+            first = build(node, depth + 1)
+            rest = [(op, build(right, depth + 1)) for op, right in steps]
+            if len(rest) == 1:
+                (op, fb), = rest
+                return lambda x: op(first(x), fb(x))
+
+            def chain(x):
+                acc = first(x)
+                for op, f in rest:
+                    acc = op(acc, f(x))
+                return acc
+            return chain
         if isinstance(node, ast.UnaryOp):
-            fa = build(node.operand)
+            if not isinstance(node.op, (ast.USub, ast.UAdd)):
+                nm = type(node.op).__name__
+                raise bad(f"the unary operator '{_OTHER_OPS.get(nm, nm)}'")
+            fa = build(node.operand, depth + 1)
             if isinstance(node.op, ast.USub):
                 return lambda x: -fa(x)
-            if isinstance(node.op, ast.UAdd):
-                return fa
-            nm = type(node.op).__name__
-            raise bad(f"the unary operator '{_OTHER_OPS.get(nm, nm)}'")
+            return fa
         if isinstance(node, ast.Call):
             if not isinstance(node.func, ast.Name):
-                raise bad(f"the call of '{ast.unparse(node.func)}'")
+                try:
+                    what = ast.unparse(node.func)
+                except RecursionError:
+                    what = type(node.func).__name__
+                raise bad(f"the call of '{what}'")
             name = node.func.id
             if name not in PROFILE_FUNCTIONS:
                 raise bad(f"the function '{name}'")
@@ -249,14 +306,14 @@ def expression_profile(text, key="expression"):
             if len(node.args) != nargs:
                 raise ProfileExpressionError(
                     f"{key}: {name} takes {nargs} argument(s), got {len(node.args)} in "
-                    f"{text!r}")
-            fs = [build(a) for a in node.args]
+                    f"{_shown(text)}")
+            fs = [build(a, depth + 1) for a in node.args]
             if nargs == 1:
                 f0 = fs[0]
                 return lambda x: fn(f0(x))
             return lambda x: fn(*[f(x) for f in fs])
         token = ast.get_source_segment(text.strip(), node) or type(node).__name__
-        raise bad(f"'{token}' ({type(node).__name__})")
+        raise bad(f"{_shown(token, 40)} ({type(node).__name__})")
 
     body = build(tree.body)
 

@@ -240,26 +240,10 @@ def _check_circle(owner, law):
 
 
 @dataclass
-class Circle:
-    """Horizontal circle at constant speed, x_d = c + r (cos th, sin th, 0), th = phase + w t.
-
-    ``w = direction * speed / radius``, or ``direction * 2 pi / period`` when
-    ``period > 0`` (then ``speed`` is ignored).  ``direction = +1`` turns positively
-    about e3 (down): clockwise seen from above with x north, y east.  The altitude
-    is the center's z (negative z is up).  At t = 0 the reference is at
-    ``c + r (cos phase, sin phase, 0)`` moving at full speed.
-
-    Attributes:
-        center: circle center (m); its z sets the altitude.
-        radius: radius (m), > 0.
-        speed: speed along the circle (m/s), > 0, used when period == 0.
-        period: time per turn (s); 0 means "use speed".
-        phase: angle th at t = 0 (rad).
-        direction: +1 or -1.
-        yaw_mode: "constant" (psi_d = yaw) or "tangent" (heading along the
-            velocity plus ``yaw`` as an offset: psi_d = th + direction pi/2 + yaw).
-        yaw: constant yaw, or the offset in tangent mode (rad).
-    """
+class _Revolution:
+    """The fields and the closed forms :class:`Circle` and :class:`Helix` share: a turn
+    about a vertical axis at constant angular rate, plus a constant climb
+    (:meth:`_climb_rate`, 0 for the circle).  Not a law of its own (no YAML tag)."""
     center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     radius: float = 1.0
     speed: float = 1.0
@@ -269,8 +253,13 @@ class Circle:
     yaw_mode: str = "constant"
     yaw: float = 0.0
 
+    def _climb_rate(self):
+        """The checked climb rate (m/s, positive up)."""
+        return 0.0
+
     def check(self):
-        self._p = _check_circle("Circle", self)
+        owner = type(self).__name__
+        self._p = _check_circle(owner, self) + (self._climb_rate(),)
         return self
 
     def _params(self):
@@ -285,12 +274,13 @@ class Circle:
 
     def jet(self, t):
         """The 18-vector at time t (float, AutoDiffXd or Expression)."""
-        center, r, w, phase, yaw, direction = self._params()
-        return _circle_jet(_time(t), center, r, w, phase, 0.0, self.yaw_mode, yaw, direction)
+        center, r, w, phase, yaw, direction, climb = self._params()
+        return _circle_jet(_time(t), center, r, w, phase, climb, self.yaw_mode, yaw, direction)
 
     def peak_acceleration(self):
-        """Closed form: |a_d,x| = |a_d,y| = r w^2 peak, where cos th or sin th is +-1."""
-        center, r, w, phase, _, _ = self._params()
+        """Closed form: |a_d,x| = |a_d,y| = r w^2 peak, where cos th or sin th is +-1
+        (a climb has zero acceleration)."""
+        center, r, w, phase, _, _, _ = self._params()
         return _circle_peak(r, w, phase)
 
     def end_time(self):
@@ -298,43 +288,41 @@ class Circle:
 
 
 @dataclass
-class Helix:
+class Circle(_Revolution):
+    """Horizontal circle at constant speed, x_d = c + r (cos th, sin th, 0), th = phase + w t.
+
+    ``w = direction * speed / radius``, or ``direction * 2 pi / period`` when
+    ``period > 0`` (then ``speed`` is ignored); :attr:`angular_rate` is w.
+    ``direction = +1`` turns positively about e3 (down): clockwise seen from above
+    with x north, y east.  The altitude is the center's z (negative z is up).  At
+    t = 0 the reference is at ``c + r (cos phase, sin phase, 0)`` moving at full speed.
+
+    Attributes:
+        center: circle center (m); its z sets the altitude.
+        radius: radius (m), > 0.
+        speed: speed along the circle (m/s), > 0, used when period == 0.
+        period: time per turn (s); 0 means "use speed".
+        phase: angle th at t = 0 (rad).
+        direction: +1 or -1.
+        yaw_mode: "constant" (psi_d = yaw) or "tangent" (heading along the
+            velocity plus ``yaw`` as an offset: psi_d = th + direction pi/2 + yaw).
+        yaw: constant yaw, or the offset in tangent mode (rad).
+    """
+
+
+@dataclass
+class Helix(_Revolution):
     """The :class:`Circle` plus a constant climb: z_d = center_z - climb_rate t.
 
     ``speed`` is the horizontal speed along the circle; ``climb_rate`` (m/s) is
-    positive upwards (z decreases).  Same fields and t = 0 behaviour as Circle.
+    positive upwards (z decreases).  Same fields, :attr:`angular_rate` and t = 0
+    behaviour as Circle (the two share :class:`_Revolution`; a Helix is not a Circle
+    for ``isinstance``).
     """
-    center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    radius: float = 1.0
-    speed: float = 1.0
-    period: float = 0.0
-    phase: float = 0.0
-    direction: float = 1.0
-    yaw_mode: str = "constant"
-    yaw: float = 0.0
     climb_rate: float = 0.5
 
-    def check(self):
-        self._p = _check_circle("Helix", self) + (_finite("Helix", "climb_rate",
-                                                          self.climb_rate),)
-        return self
-
-    def _params(self):
-        if not hasattr(self, "_p"):
-            self.check()
-        return self._p
-
-    def jet(self, t):
-        center, r, w, phase, yaw, direction, climb = self._params()
-        return _circle_jet(_time(t), center, r, w, phase, climb, self.yaw_mode, yaw, direction)
-
-    def peak_acceleration(self):
-        """As the circle's (the climb has zero acceleration)."""
-        center, r, w, phase, _, _, _ = self._params()
-        return _circle_peak(r, w, phase)
-
-    def end_time(self):
-        return math.inf
+    def _climb_rate(self):
+        return _finite("Helix", "climb_rate", self.climb_rate)
 
 
 @dataclass
@@ -459,6 +447,25 @@ def _horner_list(coefs, s):
     return acc
 
 
+def _check_reachable(owner, times, given, speed):
+    """ValueError when a waypoint time is past the longest run se3drake simulates
+    (``MAX_DURATION``): no run reaches that waypoint, so a tracking summary would describe a
+    mission that is never flown (times like 1e9 s are a unit mistake, not a plan).  Times
+    inside that ceiling but after a run's end are allowed (``--duration`` watches part of
+    a mission); the tracking summary then keeps its window inside the run
+    (:func:`se3drake.simulate.first_lap_time`)."""
+    from .limits import limit
+    top = limit("MAX_DURATION")
+    for i, t in enumerate(times):
+        if abs(float(t)) > top:
+            where = (f"{owner}.times[{i}] = {float(t):g} s" if given == "times" else
+                     f"{owner}.speed = {speed!r} m/s puts waypoint {i} at t = {float(t):g} s, "
+                     "which")
+            raise ValueError(f"{where} is past the longest run se3drake simulates "
+                             f"({top:g} s, SE3DRAKE_MAX_DURATION): no run reaches that "
+                             "waypoint")
+
+
 @dataclass
 class Waypoints:
     """Minimum-snap path through waypoints, rest to rest (Mellinger and Kumar 2011).
@@ -505,6 +512,9 @@ class Waypoints:
         if npts < 2:
             raise ValueError(f"{o}.points needs at least 2 waypoints, got {npts}")
         P = np.array([_vec3(o, f"points[{i}]", p) for i, p in enumerate(self.points)])
+        from .validation import check_magnitude
+        for i, p in enumerate(P):
+            check_magnitude(p, f"{o}.points[{i}]")
         if isinstance(self.degree, (bool, str)) or int(self.degree) != self.degree:
             raise ValueError(f"{o}.degree must be an integer, got {self.degree!r}")
         d, N = int(self.degree), npts - 1
@@ -544,6 +554,7 @@ class Waypoints:
             if N > 1:
                 h[-1] *= 2.0
             times = np.concatenate([[0.0], np.cumsum(h)])
+        _check_reachable(o, times, "times" if len(self.times) > 0 else "speed", self.speed)
         yaw = _finite(o, "yaw", self.yaw)
         if len(self.yaws) > 0:
             if len(self.yaws) != npts:

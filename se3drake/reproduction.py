@@ -51,6 +51,13 @@ def _scenario_path(name):
     return ROOT / THESIS / f"{name}.yaml"
 
 
+def _figures_link(figures_dir) -> Path:
+    """``figures_dir`` as the report links it: relative to the report's folder, which
+    holds ``figures/`` (``main`` writes the figures to ``<report folder>/figures/NAME``)."""
+    figures_dir = Path(figures_dir)
+    return figures_dir.relative_to(figures_dir.parent.parent)
+
+
 def chapter5(figures_dir=None, stream=sys.stderr):
     """Run Section 5.4's four cases and the gain studies; return (markdown lines, data)."""
     rows, data = [], {}
@@ -160,7 +167,7 @@ def chapter5(figures_dir=None, stream=sys.stderr):
     if figures_dir is not None:
         lines += ["### Figures", ""]
         for name, label in CHAPTER5:
-            rel = Path(figures_dir).relative_to(ROOT / "analysis") / name
+            rel = _figures_link(figures_dir) / name
             lines += [f"**{label}** (`{name}`)", "",
                       f"![trajectory]({rel}/trajectory.png) ![axes]({rel}/body_axes_sphere.png)",
                       ""]
@@ -314,7 +321,7 @@ def section_5_4_estimation(exact, figures_dir=None, stream=sys.stderr):
     if figures_dir is not None:
         lines += ["### Figures", ""]
         for name, _, label, s in rows:
-            rel = Path(figures_dir).relative_to(ROOT / "analysis") / name
+            rel = _figures_link(figures_dir) / name
             extra = (f" ![estimate error]({rel}/estimate_error.png) "
                      f"![bias]({rel}/bias_estimate.png)" if "final_bias_error_radps" in s else "")
             lines += [f"**{label}** (`{name}`)", "",
@@ -374,7 +381,7 @@ def chapter3(figures_dir=None, stream=sys.stderr):
         "for alpha = 15, the thesis's values.", ""]
     if figures_dir is not None:
         for name, alpha, *_ in rows:
-            rel = Path(figures_dir).relative_to(ROOT / "analysis") / name
+            rel = _figures_link(figures_dir) / name
             lines += [f"![{name}]({rel}/path_following.png)", ""]
     return lines
 
@@ -594,7 +601,7 @@ def chapter6(figures_dir=None, stream=sys.stderr):
         "radau3's); `tests/test_quasi_steady_rotors.py` bounds the models' own difference "
         "with both integrated tightly.", ""]
     if figures_dir is not None:
-        rel = Path(figures_dir).relative_to(ROOT / "analysis")
+        rel = _figures_link(figures_dir)
         for name in CHAPTER6:
             lines += [f"![{name} position]({rel}/{name}/speed.png)",
                       f"![{name} attitude]({rel}/{name}/attitude_rates.png)",
@@ -603,11 +610,11 @@ def chapter6(figures_dir=None, stream=sys.stderr):
     return lines, meas
 
 
-def main(out="analysis/thesis_reproduction.md", force=False):
-    from .outputs import check_report_file
-    out = Path(out)
-    if not out.is_absolute():
-        out = ROOT / out
+def main(out=None, force=False):
+    """Write the reproduction report to ``out`` (relative: to the current folder; None:
+    ``analysis/thesis_reproduction.md`` of the checkout) and its figures beside it."""
+    from .outputs import check_report_file, report_path
+    out = report_path(out, "analysis/thesis_reproduction.md")
     check_report_file(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     figures = out.parent / "figures" / "chapter5"

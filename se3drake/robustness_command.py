@@ -102,6 +102,22 @@ def check_options(args):
     return samples
 
 
+def _located(e, scenario, vary):
+    """The spec's error ``e`` located where its value came from: the file's ranges were
+    checked when it was loaded, so a ``robustness.<name>`` overridden by ``--vary`` is
+    the option's (``--vary <name> ...``); the rest is the file's."""
+    from .robustness import parse_vary
+    msg = str(e)
+    given = [n for n, r in parse_vary(vary).items() if r is not None]
+    for name in given:
+        key = f"robustness.{name}"
+        if msg.startswith(key) and msg[len(key):len(key) + 1] in (" ", ":"):
+            return InputError(f"--vary {name}{msg[len(key):]}")
+    if given:
+        msg += f" (the file's robustness: ranges with --vary {', '.join(given)})"
+    return InputError(f"{scenario}: {msg}")
+
+
 def main(args) -> int:
     """Run the verb on parsed ``args``; returns the exit code."""
     from .montecarlo_command import settle_workers
@@ -130,7 +146,7 @@ def main(args) -> int:
     try:
         spec.check(sc, T)
     except InputError as e:
-        raise InputError(f"{args.scenario}: {e}") from e
+        raise _located(e, args.scenario, getattr(args, "vary", None)) from e
     workers, notice = settle_workers(getattr(args, "workers", None), samples,
                                      bool(getattr(args, "oversubscribe", False)))
     if notice:

@@ -106,7 +106,7 @@ class Simulation:
         backend: ``compiled`` (the continuous part of the loop generated as one
             compiled block, :mod:`se3drake.compiled`) or ``diagram`` (every block a
             Python LeafSystem); the same steps and results to round-off.
-        max_wall_time, max_steps, divergence_factor, stop_on_divergence,
+        max_wall_time, max_steps, max_log_memory, divergence_factor, stop_on_divergence,
             target_tolerance: when a run stops early and what counts as reaching
             the target (:mod:`se3drake.watch`).
     """
@@ -120,6 +120,9 @@ class Simulation:
     max_wall_time: float = 3600.0
     #: integrator step budget (None: none).
     max_steps: Optional[int] = None
+    #: bytes the run's logs may hold (None: the ceiling SE3DRAKE_MAX_LOG_MEMORY,
+    #: 128 MiB); past it the run stops with ``"status": "stopped"``.
+    max_log_memory: Optional[float] = None
     #: a position error past ``divergence_factor * max(initial distance, 1 m)``
     #: is divergence: the run stops with ``"status": "diverged"``...
     divergence_factor: float = 100.0
@@ -188,8 +191,8 @@ def load_scenario(path=None, *, data=None) -> Scenario:
             check_yaml_document(text, where)
     except InputError as e:
         raise ScenarioError(str(e)) from e
-    import re
-    if re.search(r"^robustness:", text, flags=re.M):
+    from .kinds import top_level_keys
+    if "robustness" in top_level_keys(text):      # block or flow style
         # the parameter ranges of `se3drake robustness` (se3drake.robustness): checked
         # here, used only by that verb
         from .robustness import parse_spec, split_robustness
@@ -230,12 +233,28 @@ class _TagLoader(yaml.SafeLoader):
     """A YAML loader that keeps ``!Tag`` mappings as dicts with a ``__tag__`` key."""
 
 
+class _TaggedValue(dict):
+    """A ``!Tag`` value of :class:`_TagLoader`: a dict with a ``__tag__`` key, and the
+    tag's line in the file (``line``, 1-based) for the unknown-tag message."""
+    line = None
+
+
 def _construct_tagged(loader, suffix, node):
     value = loader.construct_mapping(node, deep=True) if isinstance(node, yaml.MappingNode) \
         else {}
-    value = dict(value)
+    value = _TaggedValue(value)
     value["__tag__"] = suffix
+    value.line = node.start_mark.line + 1
     return value
+
+
+def _unknown_tag(value, path, known=(), mapping=False):
+    """The message for a ``!tag`` the schema has no block of at ``path``."""
+    line = getattr(value, "line", None)
+    at = f"at {path or 'the top level'}" + (f" (line {line})" if line else "")
+    here = (", ".join("!" + n for n in known) if known else
+            f"none (write the {'mapping' if mapping else 'value'} itself, without a tag)")
+    return f"unknown tag !{value['__tag__']} {at}; known tags here: {here}"
 
 
 _TagLoader.add_multi_constructor("!", _construct_tagged)
@@ -256,8 +275,11 @@ def _type_problem(value, schema, path):
         if tag is None:
             return _type_problem(value, classes[0], path)
         if tag not in names:
-            return f"{path}: unknown block !{tag} (choose one of {', '.join('!' + n for n in names)})"
-        return _type_problem(value, classes[names.index(tag)], path)
+            return _unknown_tag(value, path, names)
+        body = {k: v for k, v in value.items() if k != "__tag__"}      # the chosen block
+        return _type_problem(body, classes[names.index(tag)], path)
+    if isinstance(value, dict) and "__tag__" in value:      # a tag where no block is chosen
+        return _unknown_tag(value, path, mapping=dataclasses.is_dataclass(schema))
     if origin is list:
         if not isinstance(value, list):
             return f"{path}: expected a list, got {value!r}"
@@ -317,8 +339,9 @@ def validate(sc: Scenario, duration=None):
     naming the key path and the value."""
     from .vehicle_plant import REPRESENTATIONS
     from .geometry import check_rotation, check_unit_quaternion
-    from .validation import (check_events, check_inertia, check_numbers, check_positive,
-                             check_seed, check_simulation)
+    from .validation import (MAGNITUDE_UNITS, check_delay, check_events, check_inertia,
+                             check_magnitude, check_numbers, check_positive, check_seed,
+                             check_simulation, duration_key)
     check_numbers(sc)
     v = sc.vehicle
     if v.representation not in REPRESENTATIONS:
@@ -341,9 +364,11 @@ def validate(sc: Scenario, duration=None):
         a = np.asarray(getattr(sc.initial, key), dtype=float)
         if a.shape != (3,) or not np.all(np.isfinite(a)):
             raise InputError(f"initial.{key} must be 3 finite numbers, got {a.tolist()}")
+        check_magnitude(a, f"initial.{key}", MAGNITUDE_UNITS[key])
     xbar = np.asarray(sc.target_position, dtype=float)
     if xbar.shape != (3,):
         raise InputError(f"target_position must be 3 numbers, got {sc.target_position}")
+    check_magnitude(xbar, "target_position")
     T = check_simulation(sc.simulation, duration=duration)
     for key, law, arg in (("translational", sc.translational, (v.gravity,)),
                           ("extraction", sc.extraction, ()), ("tracker", sc.tracker, ())):
@@ -366,6 +391,9 @@ def validate(sc: Scenario, duration=None):
             sc.reference.check()
         except ValueError as e:
             raise InputError(f"{tag}: {e}") from e
+        with np.errstate(all="ignore"):      # an overflow is the value refused here
+            check_magnitude(np.asarray(sc.reference.jet(0.0)[0:3], dtype=float),
+                            f"{tag} position x_d(0)")
         try:
             check_thrust_margin(sc.reference, sc.translational, v.gravity)
         except ValueError as e:
@@ -376,6 +404,13 @@ def validate(sc: Scenario, duration=None):
         raise InputError("extraction.heading is !YawReference but the scenario has no "
                          "reference: give 'reference:' (its yaw is the heading) or use "
                          "!ConstantHeading")
+    from .simulate import hover_attitude      # the heading at the hover point is defined
+    try:
+        hover_attitude(sc)
+    except ValueError as e:
+        point = "target_position" if sc.reference is None else "the reference at t = 0"
+        raise InputError(f"extraction (!{type(sc.extraction).__name__}): {e} (the hover "
+                         f"point: {point})") from e
     for key in ("wind", "drag"):
         block = getattr(sc, key)
         if block is not None:
@@ -452,6 +487,7 @@ def validate(sc: Scenario, duration=None):
         sc.sample_and_hold.check(names)
         h = sc.sample_and_hold
         check_events(h.period, T, "sample_and_hold.period", delay=h.delay)
+        check_delay(h.delay, T, "sample_and_hold.delay", duration_key(duration))
     s = sc.simulation
     from .compiled import BACKENDS
     if s.backend not in BACKENDS:

@@ -225,7 +225,7 @@ class RunResult:
 
 
 def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional[bool] = None,
-        stream=sys.stderr, backend: Optional[str] = None, partial: bool = False,
+        stream=None, backend: Optional[str] = None, partial: bool = False,
         max_wall_time: Optional[float] = None) -> RunResult:
     """Simulate a scenario.
 
@@ -257,7 +257,8 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
                      x0=scenario.initial.position, divergence_factor=sim.divergence_factor,
                      stop_on_divergence=sim.stop_on_divergence,
                      max_wall_time=sim.max_wall_time if max_wall_time is None else max_wall_time,
-                     max_steps=sim.max_steps, progress=progress, stream=stream)
+                     max_steps=sim.max_steps, progress=progress, stream=stream,
+                     max_log_memory=sim.max_log_memory)
     failure = advance(simulator, T, watch, runner.plant_state, chunks=100)
     status, reason, budget = conclude(failure, watch, partial)
     wall = watch.wall
@@ -399,11 +400,24 @@ def _hovers(sc) -> bool:
 def _tracking_summary(res: RunResult, err) -> Dict[str, Any]:
     """With a reference: ``rms_tracking_error_m`` and ``max_tracking_error_m`` of
     |x - x_d(t)| over the settled part (after the first lap or leg, from
-    ``tracking_error_from_s``), and ``final_tracking_error_m``."""
+    ``tracking_error_from_s``), and ``final_tracking_error_m``.  When the first lap or
+    leg does not end before the run does, the window is the whole run
+    (``tracking_error_from_s`` is the run's start) and ``warnings`` says so."""
     sc = res.scenario
     if sc.reference is None:
         return {}
     t0 = first_lap_time(sc.reference)
+    warnings = []
+    if t0 > 0 and t0 >= res.t[-1]:
+        # The first lap or leg ends after the run: there is no settled part, and errors
+        # "from" a time after the end would describe nothing that was flown.  The window
+        # is then the whole run (start-up transient included), and the summary says so.
+        lap = "leg" if type(sc.reference).__name__ == "Waypoints" else "lap"
+        warnings.append(f"the first {lap} of the reference (!{type(sc.reference).__name__}) "
+                        f"ends at t = {t0:g} s, not before the run's last sample "
+                        f"(t = {res.t[-1]:g} s): the tracking errors are over the whole run, "
+                        "start-up transient included")
+        t0 = float(res.t[0])
     keep = res.t >= t0
     part = err[keep] if np.any(keep) else err[-1:]
     tt = res.t[keep] if np.any(keep) else res.t[-1:]
@@ -419,7 +433,8 @@ def _tracking_summary(res: RunResult, err) -> Dict[str, Any]:
             "rms_tracking_error_whole_run_m": float(np.sqrt(np.trapezoid(err ** 2, res.t)
                                                             / max(res.t[-1] - res.t[0],
                                                                   1e-300)))
-            if len(res.t) >= 2 else float(err[-1])}
+            if len(res.t) >= 2 else float(err[-1])} | ({"warnings": warnings} if warnings
+                                                        else {})
 
 
 def run_keys(res, simulation) -> Dict[str, Any]:

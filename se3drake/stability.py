@@ -40,6 +40,45 @@ from .scenario import Scenario, validate
 #: |Re lambda| below this is "marginal" (1/s).
 MARGINAL_TOL = 1e-7
 
+#: the scenario blocks whose numbers enter the linearisation (for naming the culprit
+#: when a matrix of it is not finite).
+_LINEAR_KEYS = ("vehicle", "translational", "extraction", "tracker", "estimator",
+                "actuator", "drag", "controller_model", "target_position")
+
+
+def _extreme_number(scenario, keys=_LINEAR_KEYS):
+    """(key path, value) of the number of the blocks ``keys`` farthest from 1 in
+    magnitude (the largest |log10 |v||), or None."""
+    import math
+    from .validation import _walk
+    best = None
+    for key in keys:
+        for path, v in _walk(getattr(scenario, key, None), key):
+            v = float(v)
+            if v == 0.0 or not math.isfinite(v):
+                continue
+            score = abs(math.log10(abs(v)))
+            if best is None or score > best[0]:
+                best = (score, path, v)
+    return None if best is None else best[1:]
+
+
+def check_finite(M, what, scenario, keys=_LINEAR_KEYS):
+    """``M`` if every entry is finite, else an InputError naming the scenario's most
+    extreme number among ``keys`` (a gain or parameter so large, or so small, that a
+    product of the linearisation overflows double precision: each number is finite,
+    which :func:`se3drake.validation.check_numbers` checked, their product is not)."""
+    M = np.asarray(M)
+    if np.all(np.isfinite(M)):
+        return M
+    from .errors import InputError
+    hit = _extreme_number(scenario, keys)
+    culprit = (f"{hit[0]} = {hit[1]:g}" if hit is not None else
+               ", ".join(k for k in keys if getattr(scenario, k, None) is not None))
+    raise InputError(f"{culprit}: {what} is not finite (inf or NaN in double precision: a "
+                     "product of the scenario's numbers overflows, though each is finite); "
+                     "give gains and parameters of a physical size")
+
 
 def equilibrium_state(scenario: Scenario, plant, extraction_law):
     """Native state of the hover equilibrium (see module doc)."""
@@ -191,7 +230,14 @@ def modes(A_t, groups=GROUPS):
 def predicted_poles(scenario: Scenario, J):
     """The block-by-block prediction of module doc point 5 (complex array), with the
     complementary filter's error poles when the scenario has one; None for a loop
-    without a prediction (an actuator with its own dynamics, an unknown tracker)."""
+    without a prediction (an actuator with its own dynamics, an unknown tracker).
+    InputError naming the culprit (:func:`check_finite`) when a gain so large that the
+    design's matrices overflow."""
+    with np.errstate(over="ignore", invalid="ignore"):     # checked: check_finite
+        return _predicted_poles(scenario, J)
+
+
+def _predicted_poles(scenario: Scenario, J):
     from .complementary_filter import ComplementaryFilter
     if getattr(scenario, "actuator", None) is not None:
         return None
@@ -214,6 +260,8 @@ def predicted_poles(scenario: Scenario, J):
     else:
         for j in range(3):
             poles += list(np.roots([1.0, kd[j], kp[j]]))
+    check_finite(poles, "the translational design's linearised poles", scenario,
+                 ("translational", "vehicle", "drag"))
     st = scenario.tracker.check()
     if st.representation == "quaternion":
         # +K_Q nu(Q) (the printed sign) linearises to a negative stiffness.
@@ -233,6 +281,8 @@ def predicted_poles(scenario: Scenario, J):
         return None
     Jinv = np.linalg.inv(J)
     Aatt = np.block([[np.zeros((3, 3)), np.eye(3)], [-Jinv @ K, -Jinv @ D]])
+    check_finite(Aatt, "the linearised attitude error dynamics J^-1 (K, K_Omega)", scenario,
+                 ("tracker", "vehicle"))
     poles += list(np.linalg.eigvals(Aatt))
     if isinstance(scenario.estimator, ComplementaryFilter):
         poles += 3 * list(scenario.estimator.error_poles())
@@ -356,15 +406,21 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
     ctx = diagram.CreateDefaultContext()
     eq = set_equilibrium(sc, loop, ctx)
     x0, att = eq["plant_state"], eq["attitude"]
-    f = diagram.EvalTimeDerivatives(ctx).CopyToVector()
+    with np.errstate(over="ignore", invalid="ignore"):     # checked: check_finite
+        f = diagram.EvalTimeDerivatives(ctx).CopyToVector()
+    check_finite(f, "the closed loop's vector field at hover", scenario)
     if np.max(np.abs(f)) > equilibrium_tol:
         raise ValueError(
             f"{scenario.name}: the hover state is not an equilibrium of the closed loop "
             f"(max |dx/dt| = {np.max(np.abs(f)):.3g}); state {x0.tolist()}")
-    lin = Linearize(diagram, ctx, equilibrium_check_tolerance=equilibrium_tol)
-    A = lin.A()
+    with np.errstate(over="ignore", invalid="ignore"):
+        lin = Linearize(diagram, ctx, equilibrium_check_tolerance=equilibrium_tol)
+    A = check_finite(lin.A(), "the linearisation at hover (Drake Linearize's A)", scenario)
     T, N, groups = loop_bases(loop, ctx, att, eq["estimate"])
-    A_t, A_n, resid = reduce_to_tangent(A, T, N)
+    with np.errstate(over="ignore", invalid="ignore"):     # checked: check_finite
+        A_t, A_n, resid = reduce_to_tangent(A, T, N)
+    check_finite(np.concatenate([A_t.ravel(), A_n.ravel()]),
+                 "the linearisation at hover reduced to the tangent space", scenario)
     lam = np.linalg.eigvals(A_t)
     spur = np.linalg.eigvals(A_n) if A_n.size else np.array([])
     alpha = float(np.max(lam.real))

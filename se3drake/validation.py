@@ -5,8 +5,10 @@ following in :mod:`se3drake.path_scenario`, ...) validates its own conditions
 (gains against the theorems, rotations, block pairings) and calls these for
 what they share:
 
-* :func:`read_scenario_text`: the file exists, is a file, is UTF-8, is not
-  empty, is a YAML mapping and has no duplicate key;
+* :func:`read_scenario_text`: the file exists, is a regular file (a FIFO, a
+  device, a socket or a folder is refused before it is opened: :func:`read_file_bytes`,
+  also used for vehicle files), is at most ``SE3DRAKE_MAX_FILE_SIZE`` (10 MB), is
+  UTF-8, is not empty, is a YAML mapping and has no duplicate key;
 * :func:`check_numbers`: every number anywhere in the loaded dataclass tree is
   finite (the message names the key path and the value);
 * :func:`check_inertia`: symmetric positive definite *and* physically possible
@@ -22,12 +24,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
+import os
+import stat
+from typing import Optional
 import numpy as np
 import yaml
 
 from .errors import InputError
-from .limits import limit
+from .limits import format_bytes, limit
 
 #: Drake's integrator schemes a scenario may name (``cenic`` needs a MultibodyPlant).
 INTEGRATORS = ("bogacki_shampine3", "explicit_euler", "implicit_euler", "radau1", "radau3",
@@ -62,17 +66,72 @@ _DuplicateKeyLoader.add_multi_constructor(
                                        if isinstance(node, yaml.MappingNode) else None))
 
 
-def read_scenario_text(path) -> str:
-    """The text of a scenario file, or InputError saying what is wrong with it."""
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"scenario file not found: {path}")
-    if p.is_dir():
-        raise InputError(f"{path}: is a folder, not a scenario file")
+def _not_regular(mode) -> Optional[str]:
+    """What a file of stat mode ``mode`` is when it is not a regular file, else None."""
+    for test, what in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return what
+    return None if stat.S_ISREG(mode) else "not a regular file"
+
+
+def read_file_bytes(path, what: str = "scenario file") -> bytes:
+    """The bytes of the input file ``path``, read safely; InputError naming the path
+    when it is missing, not a regular file, unreadable or too large.
+
+    Anything but a regular file (a folder, a FIFO, which would block the read for
+    ever, a character device such as /dev/zero, which never ends, a block device, a
+    socket) is refused from its ``stat`` *before* it is opened; it is then opened
+    without blocking, checked again, and read with a bounded read of at most
+    ``SE3DRAKE_MAX_FILE_SIZE`` bytes (10 MB; a larger file is refused: the size
+    ``stat`` gives is not trusted alone, /proc files say 0)."""
     try:
-        raw = p.read_bytes()
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise InputError(f"{what} not found: {path}") from None
     except OSError as e:
-        raise InputError(f"{path}: cannot be read ({e.strerror})") from e
+        raise InputError(f"{path}: cannot be read ({e.strerror or e})") from None
+    kind = _not_regular(st.st_mode)
+    if kind is not None:
+        raise InputError(f"{path}: is {kind}, not a {what}; give a regular YAML file")
+    cap = int(limit("MAX_FILE_SIZE"))
+
+    def too_large(size):
+        pretty = f" ({format_bytes(cap)})" if cap >= 1024 else ""
+        return InputError(f"{path}: is {size}, past the ceiling of {cap} bytes{pretty} "
+                          f"for a {what} (SE3DRAKE_MAX_FILE_SIZE raises it)")
+    if st.st_size > cap:
+        raise too_large(f"{st.st_size} bytes")
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as e:
+        raise InputError(f"{path}: cannot be read ({e.strerror or e})") from None
+    try:
+        kind = _not_regular(os.fstat(fd).st_mode)      # replaced since the stat?
+        if kind is not None:
+            raise InputError(f"{path}: is {kind}, not a {what}; give a regular YAML file")
+        chunks, n = [], 0
+        while n <= cap:
+            chunk = os.read(fd, min(1 << 20, cap + 1 - n))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            n += len(chunk)
+    except OSError as e:
+        raise InputError(f"{path}: cannot be read ({e.strerror or e})") from None
+    finally:
+        os.close(fd)
+    if n > cap:
+        raise too_large(f"more than {cap} bytes")
+    return b"".join(chunks)
+
+
+def read_scenario_text(path) -> str:
+    """The text of a scenario file, or InputError saying what is wrong with it (the
+    file checks of :func:`read_file_bytes`: a regular file of at most 10 MB)."""
+    raw = read_file_bytes(path, "scenario file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -186,6 +245,16 @@ def check_simulation(s, key="simulation", duration=None):
     ms = getattr(s, "max_steps", None)
     if ms is not None and not (float(ms).is_integer() and ms > 0):
         raise InputError(f"{key}.max_steps must be a positive integer, got {ms!r}")
+    mm = getattr(s, "max_log_memory", None)
+    top = limit("MAX_LOG_MEMORY")        # a malformed SE3DRAKE_MAX_LOG_MEMORY: now
+    if mm is not None:
+        if isinstance(mm, bool) or not (math.isfinite(mm) and mm > 0):
+            raise InputError(f"{key}.max_log_memory must be a finite number > 0 (bytes), "
+                             f"got {mm!r}")
+        if mm > top:
+            raise InputError(f"{key}.max_log_memory = {mm:g} bytes is past the ceiling "
+                             f"{top:g} bytes ({format_bytes(top)}; SE3DRAKE_MAX_LOG_MEMORY "
+                             "raises it)")
     df = getattr(s, "divergence_factor", None)
     if df is not None and not (math.isfinite(df) and df > 1):
         raise InputError(f"{key}.divergence_factor must be a finite number > 1, got {df!r}")
@@ -205,6 +274,47 @@ def check_events(period, duration, key, delay=0.0):
         raise InputError(f"{key}: period {period:g} s gives {duration / period:.3g} updates "
                          f"in {duration:g} s, past the ceiling {limit('MAX_EVENTS'):.3g} "
                          "(SE3DRAKE_MAX_EVENTS)")
+
+
+#: The largest magnitude (per component) of a position (m), a velocity (m/s) or a body rate
+#: (rad/s) a scenario may give.  1e9 m is 2.6 times the Moon's distance and 1e9 m/s three
+#: times the speed of light: a larger value is a typo or a unit mistake, not a vehicle.  A
+#: run does not refuse it by itself: past ~1e154 the square of the error overflows and a
+#: run "completed" with infinite errors, and well before that the integrator's relative
+#: accuracy (1e-6 of the state's size) exceeds the settling radius (5 cm).
+MAX_MAGNITUDE = 1e9
+#: the unit of each initial-state key checked against :data:`MAX_MAGNITUDE`.
+MAGNITUDE_UNITS = {"position": "m", "velocity": "m/s", "angular_velocity": "rad/s"}
+
+
+def check_magnitude(values, key, unit="m"):
+    """InputError when a component of ``values`` (a number or a vector, finite) exceeds
+    :data:`MAX_MAGNITUDE`; the message names ``key`` and the value."""
+    a = np.abs(np.asarray(values, dtype=float).reshape(-1))
+    if a.size and float(np.max(a)) > MAX_MAGNITUDE:
+        shown = np.asarray(values, dtype=float).tolist()
+        raise InputError(f"{key} = {shown} is past the largest magnitude a scenario may give "
+                         f"({MAX_MAGNITUDE:g} {unit} per component): a typo or a unit "
+                         "mistake?")
+    return values
+
+
+def check_delay(delay, duration, key, duration_key):
+    """InputError unless a delay is shorter than the run: with ``delay >= duration`` no
+    delayed sample reaches the plant before the end, so the run is open loop throughout
+    and measures nothing of the closed loop."""
+    d, T = float(delay), float(duration)
+    if d >= T:
+        raise InputError(f"{key} = {d:g} s is not shorter than the run ({duration_key} = "
+                         f"{T:g} s): no delayed sample would reach the plant before the end, "
+                         "so the loop would stay open the whole run")
+    return d
+
+
+def duration_key(duration, key="simulation"):
+    """The key that sets a run's duration: ``--duration`` when it overrides, else
+    ``<key>.duration``."""
+    return f"{key}.duration" if duration is None else "--duration"
 
 
 def as_input_error(e: Exception, where: str) -> InputError:

@@ -10,7 +10,7 @@ numbers, each with its source in a comment, under at most three top-level keys::
 A scenario names one instead of writing its numbers out::
 
     vehicle: crazyflie                                   # a name in VEHICLES_DIR
-    vehicle: ../my_vehicles/blimp.yaml                   # a path, relative to the scenario
+    vehicle: my_vehicles/blimp.yaml                      # a path, inside the scenario's folder
     vehicle: {include: crazyflie, mass: 0.030, representation: quaternion}
 
 :func:`expand_vehicle` (on a parsed document) and :func:`expand_vehicle_text` (on YAML
@@ -22,9 +22,13 @@ Rules
 -----
 * **Names and paths.**  A value without a path separator and without a ``.yaml`` /
   ``.yml`` suffix is a *name*, looked up as ``VEHICLES_DIR/<name>.yaml`` (only vehicle
-  files count, :func:`vehicle_names`; the hover scenarios beside them do not).  Anything
-  else is a *path*: absolute, or relative to ``base_dir`` (the scenario file's folder;
-  the current directory when ``base_dir`` is None).
+  files count, :func:`vehicle_names`; the hover scenarios beside them do not); it must
+  be one of those names.  Anything else is a *path*: relative to ``base_dir`` (the
+  scenario file's folder; the current directory when ``base_dir`` is None), ending in
+  ``.yaml`` / ``.yml``, and inside that folder once resolved (no absolute path, no
+  ``..`` or symbolic link leading out of it; a vehicle file's own ``include`` stays in
+  the same folder, a library file's in the library).  Anything else is refused with
+  the known names listed, before any file is opened.
 * **Actuator.**  If the scenario has no ``actuator`` key and the vehicle file has one, it
   is inserted; a scenario's own ``actuator`` always wins, whole (``actuator: null`` keeps
   a vehicle file's rotors out: the thesis's loop, with u applied directly).
@@ -36,8 +40,9 @@ Rules
 * **Nesting.**  A vehicle file's own ``vehicle`` may itself be ``{include: other, ...}``
   (a variant of another vehicle); cycles are an error.
 * **Errors** are :class:`ValueError` with the file and the problem named: an unknown name
-  (listing the known names), a missing file, a file that is not YAML, a file without a
-  ``vehicle:`` mapping or with other top-level keys.
+  (listing the known names), a path outside the folder, a missing file, a file that is
+  not YAML (its line and column, never its text), a file without a ``vehicle:``
+  mapping or with other top-level keys.  The caller prefixes the key (``vehicle:``).
 
 Where ``VEHICLES_DIR`` is
 -------------------------
@@ -176,15 +181,36 @@ def dump_yaml(doc):
 
 # -- vehicle files ------------------------------------------------------------------------
 
+def _yaml_problem(e):
+    """Where and what of a YAML error, without the file's text (PyYAML's message quotes
+    the offending line; a vehicle path may name any file, so nothing of it is shown)."""
+    mark = getattr(e, "problem_mark", None) or getattr(e, "context_mark", None)
+    at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+    problem = getattr(e, "problem", None)
+    what = f": {problem[:80]}" if isinstance(problem, str) and problem else ""
+    return f"not valid YAML{at}{what}"
+
+
 def _read_mapping(path):
+    from .errors import InputError
+    from .validation import read_file_bytes
     try:
-        text = Path(path).read_text()
-    except OSError as e:
-        raise ValueError(f"vehicle file {path}: cannot be read ({e.strerror or e})") from e
+        # a regular file of at most SE3DRAKE_MAX_FILE_SIZE: a FIFO or a device is
+        # refused before it is opened
+        raw = read_file_bytes(path, "vehicle file")
+    except InputError as e:
+        msg = str(e)
+        raise ValueError(msg if msg.startswith("vehicle file") else f"vehicle file {msg}") \
+            from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"vehicle file {path}: is not UTF-8 text (byte {e.start}); a "
+                         "vehicle file is YAML") from None
     try:
         doc = load_yaml(text)
     except yaml.YAMLError as e:
-        raise ValueError(f"vehicle file {path}: not valid YAML: {e}") from e
+        raise ValueError(f"vehicle file {path}: {_yaml_problem(e)}") from None
     return doc
 
 
@@ -208,31 +234,70 @@ def vehicle_names():
     return sorted(p.stem for p in d.glob("*.yaml") if is_vehicle_file(p))
 
 
+#: the file suffixes of a vehicle *path*.
+_SUFFIXES = (".yaml", ".yml")
+#: a vehicle *name*: letters, digits, ``_``, ``.``, ``-`` (no separator).
+_NAME = re.compile(r"[A-Za-z0-9_.-]+")
+
+
 def _is_name(ref):
-    return ("/" not in ref and os.sep not in ref
-            and not ref.lower().endswith((".yaml", ".yml")))
+    return ("/" not in ref and "\\" not in ref and os.sep not in ref
+            and not ref.lower().endswith(_SUFFIXES))
 
 
-def vehicle_path(ref, base_dir=None):
-    """The file a ``vehicle:`` reference (name or path) designates; ValueError if none."""
+def _known():
+    names = vehicle_names()
+    return ", ".join(names) if names else "none"
+
+
+def _refused(ref, why):
+    return ValueError(f"{ref!r} {why}; give the name of a vehicle of the library (known "
+                      f"vehicles: {_known()}) or a relative path ending in .yaml inside "
+                      "the scenario's folder")
+
+
+def vehicle_path(ref, base_dir=None, root=None):
+    """The file a ``vehicle:`` reference designates; ValueError if none (module doc).
+
+    Args:
+        ref: a name of the library (:func:`vehicle_names`) or a relative ``.yaml`` path.
+        base_dir: the folder a path is relative to (None: the current directory).
+        root: the folder a path must stay inside once resolved (symbolic links
+            followed); None: ``base_dir``.
+    """
     if not isinstance(ref, str) or not ref.strip():
-        raise ValueError(f"vehicle: expected a vehicle name or file path, got {ref!r}")
+        raise _refused(ref, "is not a vehicle name or file path")
     ref = ref.strip()
     if _is_name(ref):
         d = _vehicles_dir()
         names = vehicle_names()
-        if ref not in names:
+        if not _NAME.fullmatch(ref) or ref not in names:
             where = (f"in {d}" if d.is_dir() else
                      f"({d} does not exist; set SE3DRAKE_VEHICLES_DIR or give a path)")
             known = ", ".join(names) if names else "none"
-            raise ValueError(f"vehicle: unknown vehicle {ref!r} {where}; known vehicles: "
-                             f"{known}")
+            raise ValueError(f"unknown vehicle {ref!r} {where}; known vehicles: {known}")
         return d / f"{ref}.yaml"
-    p = Path(ref).expanduser()
-    if not p.is_absolute():
-        p = Path(base_dir if base_dir is not None else Path.cwd()) / p
+    if Path(ref).is_absolute() or ref.startswith(("~", "\\")) or re.match(r"[A-Za-z]:", ref):
+        raise _refused(ref, "is an absolute path")
+    if "\x00" in ref or not ref.lower().endswith(_SUFFIXES):
+        raise _refused(ref, "is neither a vehicle name (letters, digits, _ . -) nor a path "
+                       "ending in .yaml")
+    base = Path(base_dir) if base_dir is not None else Path.cwd()
+    top = Path(root) if root is not None else base
+    try:
+        top = top.resolve()
+        p = (base / ref).resolve()
+    except (OSError, RuntimeError):          # a symbolic-link loop
+        raise _refused(ref, "cannot be resolved (a loop of symbolic links)") from None
+    if not p.is_relative_to(top):
+        raise _refused(ref, f"leads out of the folder {top} (through '..' or a symbolic "
+                       "link)")
+    if p.exists() and not p.is_file():        # stat only: a FIFO is never opened
+        from .validation import _not_regular
+        raise ValueError(f"vehicle file {ref!r} ({p}) is {_not_regular(p.stat().st_mode)}, "
+                         "not a vehicle file; give a regular YAML file")
     if not p.is_file():
-        raise ValueError(f"vehicle: vehicle file {ref!r} not found (looked for {p})")
+        raise ValueError(f"vehicle file {ref!r} not found (looked for {p})")
     return p
 
 
@@ -252,19 +317,29 @@ def load_vehicle_file(path):
     return doc
 
 
-def _resolve(ref, base_dir, seen):
+def _resolve(ref, base_dir, seen, root=None):
     """(vehicle mapping, actuator or None, drag or None, path) of a reference, with the
-    file's own ``vehicle: {include: ...}`` followed."""
-    path = vehicle_path(ref, base_dir).resolve()
+    file's own ``vehicle: {include: ...}`` followed (inside ``root``: the scenario's
+    folder, or the library for a library file)."""
+    if root is None:
+        root = base_dir if base_dir is not None else Path.cwd()
+    path = vehicle_path(ref, base_dir, root).resolve()
     if path in seen:
         chain = " -> ".join(str(p) for p in (*seen, path))
-        raise ValueError(f"vehicle: include cycle {chain}")
+        raise ValueError(f"include cycle {chain}")
     doc = load_vehicle_file(path)
     vehicle = dict(doc["vehicle"])
     actuator, drag = doc.get("actuator"), doc.get("drag")
     if "include" in vehicle:
         inner = vehicle.pop("include")
-        base, a2, d2, _ = _resolve(inner, path.parent, (*seen, path))
+        inner_root = _vehicles_dir() if isinstance(ref, str) and _is_name(ref.strip()) \
+            else root
+        try:
+            base, a2, d2, _ = _resolve(inner, path.parent, (*seen, path), inner_root)
+        except ValueError as e:
+            if str(e).startswith(("vehicle file ", "include cycle ")):
+                raise
+            raise ValueError(f"vehicle file {path}: vehicle.include: {e}") from None
         base.update(vehicle)
         vehicle = base
         actuator = actuator if "actuator" in doc else a2

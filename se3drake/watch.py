@@ -4,8 +4,11 @@
 the end of every integrator step).  It stops the run, by returning
 ``EventStatus.ReachedTermination``, when
 
-* the wall-clock budget (``simulation.max_wall_time``, ``--max-wall-time``) or
-  the step budget (``simulation.max_steps``) runs out: status ``stopped``;
+* the wall-clock budget (``simulation.max_wall_time``, ``--max-wall-time``), the
+  step budget (``simulation.max_steps``) or the log-memory budget (the bytes the
+  diagram's VectorLogSinks hold: ``simulation.max_log_memory``, at most the ceiling
+  ``SE3DRAKE_MAX_LOG_MEMORY``, 128 MiB, :mod:`se3drake.limits`) runs out: status
+  ``stopped`` (what was logged so far is kept);
 * the position error grows past its bound, ``divergence_factor`` times the
   initial distance to the target (at least ``divergence_factor`` metres), or the
   state stops being finite: status ``diverged`` (unless the scenario sets
@@ -14,7 +17,12 @@ the end of every integrator step).  It stops the run, by returning
 and it shows progress (simulated time, wall time) on every run that lasts more
 than :data:`PROGRESS_AFTER_S` seconds, so a stiff or runaway run says so
 instead of looking hung.  The checks run every few steps: a monitor call is a
-Python call per step, kept lean.
+Python call per step, kept lean (the log-memory check reads one sink's sample count:
+every sink of a run logs at the same times, so rows times the bytes of one row of
+every sink is what the logs hold).
+
+:class:`PhaseProgress` shows the same kind of line for the long phases before the
+integration (building a formation of many vehicles, tracing and compiling the loop).
 """
 
 from __future__ import annotations
@@ -29,6 +37,67 @@ import numpy as np
 PROGRESS_AFTER_S = 2.0
 #: the checks run every this many steps (wall clock, divergence): a power of two.
 CHECK_EVERY = 64
+#: a long phase other than the integration shows a line at most this often (s).
+PHASE_EVERY_S = 2.0
+
+
+def log_sinks(system):
+    """Every VectorLogSink of a diagram (nested diagrams searched), in its order."""
+    from pydrake.systems.primitives import VectorLogSink
+    out = []
+    for s in system.GetSystems() if hasattr(system, "GetSystems") else ():
+        if isinstance(s, VectorLogSink):
+            out.append(s)
+        elif hasattr(s, "GetSystems"):
+            out.extend(log_sinks(s))
+    return out
+
+
+class PhaseProgress:
+    """Progress of a long phase before the run (``label: unit k/N what``) on ``stream``.
+
+    Shown like :class:`RunWatch`'s: always (``progress`` True), once the phase has
+    lasted :data:`PROGRESS_AFTER_S` (None), or never (False); at most every
+    :data:`PHASE_EVERY_S` seconds.  ``step(k)`` is one clock read when nothing is shown.
+    """
+
+    def __init__(self, label: str, total: Optional[int] = None, *, unit: str = "",
+                 progress: Optional[bool] = None, stream=None):
+        self.label, self.total, self.unit, self.progress = label, total, unit, progress
+        self.stream = stream
+        self.t0 = time.perf_counter()
+        self._last: Optional[float] = None
+
+    @property
+    def shown(self) -> bool:
+        return self._last is not None
+
+    def _due(self, now) -> bool:
+        if self.progress is False:
+            return False
+        if not (self.progress or now - self.t0 > PROGRESS_AFTER_S):
+            return False
+        return self._last is None or now - self._last >= PHASE_EVERY_S
+
+    def step(self, k: Optional[int] = None, what: str = "", force: bool = False):
+        """Item ``k`` (1-based; None: no count) of the phase is being done (``what``:
+        which)."""
+        now = time.perf_counter()
+        if not (self._due(now) or (force and self.shown)):
+            return
+        self._last = now
+        count = ("" if k is None else f"{k}/{self.total}" if self.total is not None
+                 else f"{k}")
+        text = " ".join(x for x in (self.unit if count else "", count, what) if x)
+        line = f"  {self.label}: {text}  (wall {now - self.t0:.1f} s)\n"
+        stream = self.stream if self.stream is not None else sys.stderr
+        stream.write(line)
+        stream.flush()
+
+    def done(self, what: str = "done"):
+        """The last line (only when a line was shown)."""
+        if self.shown:
+            self.step(self.total, what, force=True)
 
 
 class RunWatch:
@@ -44,6 +113,8 @@ class RunWatch:
         stop_on_divergence: stop a diverging run (else only flag it).
         max_wall_time: wall-clock budget (s), None or inf for none.
         max_steps: integrator step budget, None for none.
+        max_log_memory: bytes the diagram's log sinks may hold (None: the ceiling
+            ``SE3DRAKE_MAX_LOG_MEMORY``); checked once :meth:`install` found the sinks.
         progress: True always, None after :data:`PROGRESS_AFTER_S`, False never.
         state: ``state(context)`` for the finiteness check and the messages.
     """
@@ -52,7 +123,8 @@ class RunWatch:
                  target=None, x0=None, divergence_factor: float = 100.0,
                  stop_on_divergence: bool = True, max_wall_time: Optional[float] = None,
                  max_steps: Optional[int] = None, progress: Optional[bool] = None,
-                 stream=sys.stderr, state: Optional[Callable] = None, label: str = ""):
+                 stream=None, state: Optional[Callable] = None, label: str = "",
+                 max_log_memory: Optional[float] = None):
         self.duration = float(duration)
         self.position = position
         self.state = state
@@ -72,8 +144,18 @@ class RunWatch:
                               else float(max_wall_time))
         self.max_steps = np.inf if not max_steps else int(max_steps)
         self._mask = CHECK_EVERY - 1 if self.max_steps > CHECK_EVERY else 0
+        from .limits import limit
+        #: where the log-memory budget comes from (for the message).
+        self.log_budget_source = ("simulation.max_log_memory" if max_log_memory is not None
+                                  else "SE3DRAKE_MAX_LOG_MEMORY")
+        self.max_log_memory = float(limit("MAX_LOG_MEMORY") if max_log_memory is None
+                                    else max_log_memory)
+        self._log_probe = None           # one sink (its sample count), set by install
+        self.log_row_bytes = 0           # bytes of one row of every sink
         self.progress = progress
-        self.stream = stream
+        # resolved per run, not at import: a default argument would keep the stream
+        # of the moment the module was imported (closed by then in-process)
+        self.stream = sys.stderr if stream is None else stream
         self.label = label
         self.status = "completed"
         self.reason: Optional[str] = None
@@ -88,8 +170,17 @@ class RunWatch:
         self._terminate = lambda msg: EventStatus.ReachedTermination(None, msg)
         self._ok = EventStatus.Succeeded()
         self.wall0 = time.perf_counter()
+        sinks = log_sinks(simulator.get_system())
+        self._log_probe = sinks[0] if sinks else None
+        self.log_row_bytes = sum(8 * (lg.get_input_port().size() + 1) for lg in sinks)
         simulator.set_monitor(self)
         return self
+
+    def log_rows(self, context) -> int:
+        """The rows the sinks hold now (0 without sinks)."""
+        if self._log_probe is None:
+            return 0
+        return int(self._log_probe.FindLog(context).num_samples())
 
     @property
     def stopped(self) -> bool:
@@ -131,6 +222,18 @@ class RunWatch:
         if self.steps >= self.max_steps:
             return self._stop("stopped", f"the step budget of {self.max_steps} steps ran "
                               f"out at t = {t:.6g} s of {self.duration:g} s", t, budget=True)
+        if self._log_probe is not None:
+            rows = self.log_rows(context)
+            if rows * self.log_row_bytes > self.max_log_memory:
+                from .limits import format_bytes
+                return self._stop(
+                    "stopped", f"the log-memory budget of {format_bytes(self.max_log_memory)} "
+                    f"({self.log_budget_source} = {self.max_log_memory:.0f} bytes) ran out at "
+                    f"t = {t:.6g} s of "
+                    f"{self.duration:g} s: {rows} rows of {self.log_row_bytes} bytes logged "
+                    f"in {self.steps} steps; raise SE3DRAKE_MAX_LOG_MEMORY (bytes; "
+                    "simulation.max_log_memory sets it per scenario) or log less often "
+                    "(simulation.log_period > 0)", t, budget=True)
         self.show(t, wall)
         return None
 

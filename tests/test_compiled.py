@@ -192,19 +192,34 @@ def test_compiled_path_following_equals_diagram(path):
 
 # -- the checks are generated ------------------------------------------------------------
 
+#: a start straight below a LookAtPoint whose velocity cancels the horizontal part of
+#: the nested saturation's T_d (K2 v + M1 tanh((K1 e + K1/K2 v) / M1) = 0 for e = 1 m,
+#: the default gains): the thrust is vertical at t = 0, so h = p - x is along it.  (A
+#: point straight above the *target* is refused when the file is loaded.)
+SINGULAR_START = ("initial: {position: [0, 0, 0], velocity: [-0.49475991368027483, 0, 0], "
+                  "attitude: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}\n"
+                  "target_position: [-1, 0, 0]\n"
+                  "extraction: !RotationExtraction {heading: !LookAtPoint {point: [0, 0, -5]}}\n")
+
+
 def test_singular_extraction_stops_compiled_run_with_time_condition_and_state(tmp_path):
-    """LookAtPoint straight above the vehicle at hover: b1d is undefined.  Symbolic
-    blocks skip their float checks, so without generated guards the compiled loop would
-    integrate NaN; it must raise as the diagram does."""
+    """LookAtPoint straight above the vehicle while the thrust is vertical: b1d is
+    undefined.  Symbolic blocks skip their float checks, so without generated guards the
+    compiled loop would integrate NaN; it must raise as the diagram does, naming the
+    same block (its class, and the compiled one also its Drake system name)."""
     p = tmp_path / "singular.yaml"
-    p.write_text("initial: {position: [0, 0, 0], attitude: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}\n"
-                 "extraction: !RotationExtraction {heading: !LookAtPoint {point: [0, 0, -5]}}\n")
+    p.write_text(SINGULAR_START)
     sc = load_scenario(p)
-    with pytest.raises(SingularConfigurationError) as e:
-        run(sc, duration=1.0, progress=False, backend="compiled")
-    msg = str(e.value)
-    assert "extraction" in msg and "t = 0" in msg and "heading h parallel to the thrust" in msg
-    assert "state = [" in msg
+    msgs = {}
+    for backend in ("diagram", "compiled"):
+        with pytest.raises(SingularConfigurationError) as e:
+            run(sc, duration=1.0, progress=False, backend=backend)
+        msgs[backend] = str(e.value)
+    msg = msgs["compiled"]
+    assert "AttitudeExtractor 'extraction'" in msg and "t = 0" in msg
+    assert "heading h parallel to the thrust" in msg and "state = [" in msg
+    assert msgs["diagram"].startswith("AttitudeExtractor at t = 0")
+    assert "heading h parallel to the thrust" in msgs["diagram"]
 
 
 def test_generated_extraction_guards_agree_with_the_float_checks():
@@ -239,6 +254,9 @@ def test_euler_plant_guard_fires_from_compiled_code():
             run(sc, duration=0.5, progress=False, backend=backend)
         msg = str(e.value)
         assert "t = 0" in msg and "cos(theta) = 0.0001" in msg and "state" in msg, msg
+        assert msg.startswith("VehiclePlant"), msg       # the same block in both
+        if backend == "compiled":
+            assert msg.startswith("VehiclePlant 'plant' at t = 0"), msg
 
 
 # -- cache and fallback ------------------------------------------------------------------

@@ -80,7 +80,8 @@ def test_swapping_a_stage_is_one_key(tmp_path):
     ("translational: !NestedSaturation {K9: 1}", r"translational\.K9: unknown key"),
     ("vehicle: {mass: heavy}", r"vehicle\.mass: expected a number, got 'heavy'"),
     ("bogus: 1", r"bogus: unknown key for Scenario"),
-    ("translational: !PID {}", r"unknown block !PID"),
+    ("translational: !PID {}", r"unknown tag !PID at translational \(line 1\); known tags "
+                               r"here: !NestedSaturation, !SaturatedPD"),
     ("initial: {attitude: [[1, 0, 0], [0, 1, 0], [0, 0, -1]]}",
      r"initial\.attitude is not a rotation matrix: det R = -1"),
     ("translational: !NestedSaturation {M1: [3, 2, 2]}", r"M1j < M2j/2 .* axis j=1"),
@@ -136,11 +137,15 @@ def test_cli_reports_a_bad_file_cleanly(tmp_path):
 
 
 def test_a_run_that_meets_a_singularity_stops_with_time_and_state(tmp_path):
-    """LookAtPoint with the point straight above the vehicle at hover: b1d is undefined.
-    The run must stop with a clear error (time, condition, state), never NaN."""
+    """LookAtPoint straight above the vehicle while its thrust is vertical: b1d is
+    undefined.  The run must stop with a clear error (time, condition, state), never NaN.
+    (A point straight above the *target* is refused at load; this start's velocity
+    cancels the horizontal part of T_d, so the thrust is vertical under the point.)"""
     from se3drake._system import SingularConfigurationError
     p = tmp_path / "singular.yaml"
-    p.write_text("initial: {position: [0, 0, 0], attitude: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}\n"
+    p.write_text("initial: {position: [0, 0, 0], velocity: [-0.49475991368027483, 0, 0], "
+                 "attitude: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}\n"
+                 "target_position: [-1, 0, 0]\n"
                  "extraction: !RotationExtraction {heading: !LookAtPoint {point: [0, 0, -5]}}\n")
     sc = load_scenario(p)
     with pytest.raises(SingularConfigurationError) as e:

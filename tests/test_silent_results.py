@@ -335,7 +335,7 @@ def test_montecarlo_ranges_past_the_ceiling_are_input_errors(files, tmp_path, ca
 def test_the_printed_summary_is_strict_json(tmp_path, capsys, monkeypatch):
     """A non-finite number in the summary prints as null (listed under null_values), as
     in summary.json, never as the non-JSON ``Infinity``."""
-    import se3drake.simulate as simulate
+    from se3drake import simulate
     real = simulate.write_outputs
 
     def with_infinity(res, out, **kw):

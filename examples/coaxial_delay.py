@@ -16,8 +16,9 @@ Run: python examples/coaxial_delay.py      (a few seconds)
 import copy
 from pathlib import Path
 
-from se3drake.delay_margin import max_stable_delay, open_loop
-from se3drake.scenario import load_scenario
+from se3drake.studies.delay_margin import max_stable_delay
+from se3drake.studies.delay_margin_open_loop import open_loop
+from se3drake.scenarios.tracking import load_scenario
 
 HERE = Path(__file__).resolve().parent.parent
 base = load_scenario(HERE / "diagrams" / "thesis" / "fig6_3_coaxial_hil.yaml")

@@ -11,9 +11,9 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 import se3drake as s
-from se3drake.path_following import (ManifoldMap, PathFollowingLaw, build_path_following_loop,
-                                     set_loop_state)
-from se3drake.paths import PathSpec, acceleration_bound
+from se3drake.blocks.path_following.law import ManifoldMap, PathFollowingLaw
+from se3drake.loops.path_following_loop import build_path_following_loop, set_loop_state
+from se3drake.blocks.path_following.paths import PathSpec, acceleration_bound
 
 # C: (x1/12)^4 + (x2/6)^4 = 1 at x3 = 15 (a rounded rectangle); speed 2 m/s; yaw 0.2 rad.
 path = PathSpec(h1=lambda x: (x[0] / 12.0) ** 4 + (x[1] / 6.0) ** 4 - 1.0,

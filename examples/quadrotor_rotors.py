@@ -1,6 +1,6 @@
 """A quadrotor with its rotor dynamics (thesis Section 2.2): rotor speeds are states.
 
-1. Plant + rotors as one block (``se3drake.actuator.actuated_vehicle``), driven by
+1. Plant + rotors as one block (``se3drake.blocks.vehicle.actuator.actuated_vehicle``), driven by
    four motor torques: more torque on rotors 1 and 3 yaws the body (the motors'
    reactions, the row (1, -1, 1, -1) of the thesis's mixing matrix).
 2. The closed loop of Figure 4.1 with the rotors in it
@@ -16,8 +16,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 import se3drake as s
-from se3drake.actuator import actuated_vehicle, hover_control
-from se3drake.quadrotor import Quadrotor
+from se3drake.blocks.vehicle.actuator import actuated_vehicle, hover_control
+from se3drake.blocks.vehicle.quadrotor import Quadrotor
 
 rotors = Quadrotor()
 hover = hover_control(2.0)                       # u = (m g, 0, 0, 0)

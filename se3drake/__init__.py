@@ -1,34 +1,218 @@
 """se3drake: motion control of thrust-propelled rigid bodies in SE(3) on Drake.
 
 The science is A. Roza, "Motion control of rigid bodies in SE(3)" (Toronto, 2012).
+
+``import se3drake as s`` gives every block (the stages, the plant, the vehicle and
+actuator models, the environment, the estimators, the references), the loop builders
+(``build_position_loop``, ...) and one function per verb of the command line
+(``load_scenario``, ``simulate``, ``linearize``, ``compare``, ``delay_margin``,
+``monte_carlo``, ``robustness``: :mod:`se3drake.api.verbs`), each returning a result
+object with its data and ``write(folder)``.  Names are imported on first use.
 """
 
-from .attitude_extraction import QuaternionExtraction, RotationExtraction
-from .attitude_stabilizer import MagnitudeThrust, ModifiedTrace, ProjectedThrust, QuaternionPD
-from .complementary_filter import (ComplementaryFilter, ComplementaryFilterSystem,
-                                   ComplementaryFilterSystem_, MeasuredState)
-from .disturbances import RandomWrench, WrenchPulse
-from .drag import AerodynamicDrag, AerodynamicDrag_, Drag
-from .errors import InputError
-from .formation import FormationLaw, Graph
-from .formation_loop import build_formation_loop
-from .formation_system import FormationController, FormationController_
-from .heading import ConstantHeading, LookAtPoint, YawReference
-from .nested_saturation import NestedSaturation
-from .path_following import (ManifoldMap, PathFollowingController, PathFollowingLaw,
-                             build_path_following_loop)
-from .paths import PathSpec, ellipse, horizontal_circle, tilted_circle
-from .position_loop import PositionLoop, build_position_loop
-from .reference import (Circle, FigureEight, Helix, Hover, ReferenceTrajectory,
-                        ReferenceTrajectory_, Waypoints)
-from .saturated_pd import SaturatedPD
-from .sensors import AttitudeSensor, AttitudeSensor_, SensorSuite, triad
-from .systems import (AttitudeExtractor, AttitudeExtractor_, AttitudeTracker,
-                      AttitudeTracker_, TranslationalController, TranslationalController_)
-from .sample_and_hold import SampleAndHoldDelay, SampleAndHoldDelay_
-from .geometric_tracker import LeeGeometric
-from .vehicle_plant import VehiclePlant, VehiclePlant_
-from .wind import ConstantWind, DrydenWind, GustWind, WindSource, WindSource_
-from ._system import SingularConfigurationError
+from importlib import import_module
 
 __version__ = "0.1.0"
+
+#: public name -> the module that defines it (imported on first use)
+_EXPORTS = {
+    "actuated_vehicle": "se3drake.blocks.vehicle.actuator",
+    "Actuator": "se3drake.blocks.vehicle.actuator",
+    "Actuator_": "se3drake.blocks.vehicle.actuator",
+    "AerodynamicDrag": "se3drake.blocks.environment.drag",
+    "AerodynamicDrag_": "se3drake.blocks.environment.drag",
+    "Allocation": "se3drake.blocks.vehicle.actuator",
+    "Allocation_": "se3drake.blocks.vehicle.actuator",
+    "AttitudeExtractor": "se3drake.blocks.control.systems",
+    "AttitudeExtractor_": "se3drake.blocks.control.systems",
+    "AttitudeSensor": "se3drake.blocks.estimation.sensors",
+    "AttitudeSensor_": "se3drake.blocks.estimation.sensors",
+    "AttitudeTracker": "se3drake.blocks.control.systems",
+    "AttitudeTracker_": "se3drake.blocks.control.systems",
+    "build_formation_loop": "se3drake.loops.formation_loop",
+    "build_path_following_loop": "se3drake.loops.path_following_loop",
+    "build_position_loop": "se3drake.loops.position_loop",
+    "Circle": "se3drake.blocks.reference.analytic",
+    "CoaxialHelicopter": "se3drake.blocks.vehicle.coaxial_helicopter",
+    "compare": "se3drake.api.verbs",
+    "CompareResult": "se3drake.api.results",
+    "ComplementaryFilter": "se3drake.blocks.estimation.complementary_filter",
+    "ComplementaryFilterSystem": "se3drake.blocks.estimation.complementary_filter",
+    "ComplementaryFilterSystem_": "se3drake.blocks.estimation.complementary_filter",
+    "ConstantHeading": "se3drake.blocks.control.heading",
+    "ConstantWind": "se3drake.blocks.environment.wind",
+    "ControllerModel": "se3drake.scenarios.tracking",
+    "delay_margin": "se3drake.api.verbs",
+    "DelayMarginResult": "se3drake.api.results",
+    "Drag": "se3drake.blocks.environment.drag",
+    "DrydenWind": "se3drake.blocks.environment.wind",
+    "ellipse": "se3drake.blocks.path_following.paths",
+    "EulerExtraction": "se3drake.blocks.control.euler_attitude",
+    "EulerTracker": "se3drake.blocks.control.euler_attitude",
+    "FigureEight": "se3drake.blocks.reference.analytic",
+    "FormationController": "se3drake.blocks.formation.formation_system",
+    "FormationController_": "se3drake.blocks.formation.formation_system",
+    "FormationLaw": "se3drake.blocks.formation.law",
+    "Graph": "se3drake.blocks.formation.graph",
+    "GustWind": "se3drake.blocks.environment.wind",
+    "Helix": "se3drake.blocks.reference.analytic",
+    "horizontal_circle": "se3drake.blocks.path_following.paths",
+    "Hover": "se3drake.blocks.reference.analytic",
+    "hover_control": "se3drake.blocks.vehicle.actuator",
+    "InputError": "se3drake.core.errors",
+    "LeeGeometric": "se3drake.blocks.control.geometric_tracker",
+    "LinearizationResult": "se3drake.api.results",
+    "linearize": "se3drake.api.verbs",
+    "load_scenario": "se3drake.api.verbs",
+    "LookAtPoint": "se3drake.blocks.control.heading",
+    "MagnitudeThrust": "se3drake.blocks.control.attitude_stabilizer",
+    "ManifoldMap": "se3drake.blocks.path_following.law",
+    "MeasuredState": "se3drake.blocks.estimation.complementary_filter",
+    "ModifiedTrace": "se3drake.blocks.control.attitude_stabilizer",
+    "monte_carlo": "se3drake.api.verbs",
+    "MonteCarloResult": "se3drake.api.results",
+    "NestedSaturation": "se3drake.blocks.control.nested_saturation",
+    "PathFollowingController": "se3drake.blocks.path_following.controller",
+    "PathFollowingLaw": "se3drake.blocks.path_following.law",
+    "PathSpec": "se3drake.blocks.path_following.paths",
+    "PositionLoop": "se3drake.loops.position_loop",
+    "ProjectedThrust": "se3drake.blocks.control.attitude_stabilizer",
+    "Quadrotor": "se3drake.blocks.vehicle.quadrotor",
+    "QuaternionExtraction": "se3drake.blocks.control.attitude_extraction",
+    "QuaternionPD": "se3drake.blocks.control.attitude_stabilizer",
+    "RandomWrench": "se3drake.blocks.environment.disturbances",
+    "ReferenceTrajectory": "se3drake.blocks.reference.trajectory",
+    "ReferenceTrajectory_": "se3drake.blocks.reference.trajectory",
+    "robustness": "se3drake.api.verbs",
+    "RobustnessResult": "se3drake.api.results",
+    "RotationExtraction": "se3drake.blocks.control.attitude_extraction",
+    "SampleAndHold": "se3drake.blocks.sample_and_hold",
+    "SampleAndHoldDelay": "se3drake.blocks.sample_and_hold",
+    "SampleAndHoldDelay_": "se3drake.blocks.sample_and_hold",
+    "Satellite": "se3drake.blocks.vehicle.satellite",
+    "SaturatedPD": "se3drake.blocks.control.saturated_pd",
+    "SensorSuite": "se3drake.blocks.estimation.sensors",
+    "simulate": "se3drake.api.verbs",
+    "SimulationResult": "se3drake.api.results",
+    "SingularConfigurationError": "se3drake.core._system",
+    "tilted_circle": "se3drake.blocks.path_following.paths",
+    "TranslationalController": "se3drake.blocks.control.systems",
+    "TranslationalController_": "se3drake.blocks.control.systems",
+    "triad": "se3drake.blocks.estimation.sensors",
+    "UnderwaterVehicle": "se3drake.blocks.vehicle.underwater_vehicle",
+    "VehiclePlant": "se3drake.blocks.vehicle.vehicle_plant",
+    "VehiclePlant_": "se3drake.blocks.vehicle.vehicle_plant",
+    "Waypoints": "se3drake.blocks.reference.waypoints",
+    "WindSource": "se3drake.blocks.environment.wind",
+    "WindSource_": "se3drake.blocks.environment.wind",
+    "WrenchPulse": "se3drake.blocks.environment.disturbances",
+    "YawReference": "se3drake.blocks.control.heading",
+}
+
+__all__ = [
+    "actuated_vehicle",
+    "Actuator",
+    "Actuator_",
+    "AerodynamicDrag",
+    "AerodynamicDrag_",
+    "Allocation",
+    "Allocation_",
+    "AttitudeExtractor",
+    "AttitudeExtractor_",
+    "AttitudeSensor",
+    "AttitudeSensor_",
+    "AttitudeTracker",
+    "AttitudeTracker_",
+    "build_formation_loop",
+    "build_path_following_loop",
+    "build_position_loop",
+    "Circle",
+    "CoaxialHelicopter",
+    "compare",
+    "CompareResult",
+    "ComplementaryFilter",
+    "ComplementaryFilterSystem",
+    "ComplementaryFilterSystem_",
+    "ConstantHeading",
+    "ConstantWind",
+    "ControllerModel",
+    "delay_margin",
+    "DelayMarginResult",
+    "Drag",
+    "DrydenWind",
+    "ellipse",
+    "EulerExtraction",
+    "EulerTracker",
+    "FigureEight",
+    "FormationController",
+    "FormationController_",
+    "FormationLaw",
+    "Graph",
+    "GustWind",
+    "Helix",
+    "horizontal_circle",
+    "Hover",
+    "hover_control",
+    "InputError",
+    "LeeGeometric",
+    "LinearizationResult",
+    "linearize",
+    "load_scenario",
+    "LookAtPoint",
+    "MagnitudeThrust",
+    "ManifoldMap",
+    "MeasuredState",
+    "ModifiedTrace",
+    "monte_carlo",
+    "MonteCarloResult",
+    "NestedSaturation",
+    "PathFollowingController",
+    "PathFollowingLaw",
+    "PathSpec",
+    "PositionLoop",
+    "ProjectedThrust",
+    "Quadrotor",
+    "QuaternionExtraction",
+    "QuaternionPD",
+    "RandomWrench",
+    "ReferenceTrajectory",
+    "ReferenceTrajectory_",
+    "robustness",
+    "RobustnessResult",
+    "RotationExtraction",
+    "SampleAndHold",
+    "SampleAndHoldDelay",
+    "SampleAndHoldDelay_",
+    "Satellite",
+    "SaturatedPD",
+    "SensorSuite",
+    "simulate",
+    "SimulationResult",
+    "SingularConfigurationError",
+    "tilted_circle",
+    "TranslationalController",
+    "TranslationalController_",
+    "triad",
+    "UnderwaterVehicle",
+    "VehiclePlant",
+    "VehiclePlant_",
+    "Waypoints",
+    "WindSource",
+    "WindSource_",
+    "WrenchPulse",
+    "YawReference",
+    "__version__",
+]
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,3 +1,3 @@
 import sys
-from .cli import main
+from se3drake.cli import main
 sys.exit(main())

@@ -1,5 +1,5 @@
 """Actuator models (thesis Section 2.2, Chapter 6) against the protocol of
-se3drake.actuator, and the physics of each vehicle.
+se3drake.blocks.vehicle.actuator, and the physics of each vehicle.
 
 The template tests run on every model: Satellite, Quadrotor, UnderwaterVehicle (each
 with and without its gyroscopic option where it has one) and, when importable, the
@@ -20,15 +20,16 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from se3drake.actuator import Actuator, Allocation, VehicleSignals, actuated_vehicle
-from se3drake.geometry import E3, STANDARD_GRAVITY, so3_exp
-from se3drake.quadrotor import Quadrotor
-from se3drake.satellite import Satellite, clip_scalar
-from se3drake.underwater_vehicle import UnderwaterVehicle, axial_speed
-from se3drake.vehicle_plant import VehiclePlant
+from se3drake.blocks.vehicle.actuator import Actuator, Allocation, VehicleSignals, actuated_vehicle
+from se3drake.core.geometry import E3, STANDARD_GRAVITY, so3_exp
+from se3drake.blocks.vehicle.quadrotor import Quadrotor
+from se3drake.blocks.vehicle.satellite import Satellite
+from se3drake.core.scalar import clip_scalar
+from se3drake.blocks.vehicle.underwater_vehicle import UnderwaterVehicle, axial_speed
+from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
 
 try:
-    from se3drake.coaxial_helicopter import CoaxialHelicopter
+    from se3drake.blocks.vehicle.coaxial_helicopter import CoaxialHelicopter
 except ImportError:  # pragma: no cover - the lead's model, optional here
     CoaxialHelicopter = None
 
@@ -528,8 +529,8 @@ def test_underwater_fins_below_minimum_speed_are_reported_clipped():
 
 # -- scenarios ----------------------------------------------------------------------------
 def test_quadrotor_hover_and_satellite_reposition_scenarios_reach_their_targets():
-    from se3drake.scenario import load_scenario
-    from se3drake.simulate import run
+    from se3drake.scenarios.tracking import load_scenario
+    from se3drake.run.simulate import run
     q = run(load_scenario(ROOT / "diagrams" / "quadrotor_hover.yaml"), progress=False)
     assert isinstance(q.scenario.actuator, Quadrotor)
     assert np.linalg.norm(q.x[-1] - q.scenario.target_position) < 1e-2

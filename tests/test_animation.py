@@ -1,4 +1,4 @@
-"""Meshcat animation export (se3drake.animation.write_animation).
+"""Meshcat animation export (se3drake.reports.animation.write_animation).
 
 The synthetic trajectory: 3 s in which the vehicle flips from upside down
 (R = Rx(pi)) to upright (R = I) about its x axis while climbing and moving
@@ -21,7 +21,7 @@ import tempfile
 import numpy as np
 import pytest
 
-from se3drake.animation import write_animation
+from se3drake.reports.animation import write_animation
 
 DURATION = 3.0
 FPS = 30.0

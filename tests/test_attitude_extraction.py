@@ -13,9 +13,8 @@
 import numpy as np
 import pytest
 
-from se3drake import (ConstantHeading, LookAtPoint, NestedSaturation, QuaternionExtraction,
-                      RotationExtraction)
-from se3drake import geometry as g
+from se3drake import ConstantHeading, LookAtPoint, NestedSaturation, QuaternionExtraction, RotationExtraction
+from se3drake.core import geometry as g
 
 E1, E2, E3 = np.eye(3)
 MASS, GRAV = 2.0, 9.81

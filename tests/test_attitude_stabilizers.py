@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from se3drake import ModifiedTrace, QuaternionPD
-from se3drake import geometry as g
+from se3drake.core import geometry as g
 
 E = np.eye(3)
 J_DIAG = np.diag([1.2416] * 3)

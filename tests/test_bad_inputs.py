@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from se3drake.cli import main
+from se3drake.cli.app import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,7 +150,7 @@ def test_path_following_file_on_a_position_loop_verb(capsys, tmp_path):
 
 def test_compare_runs_every_file_to_the_first_files_target(tmp_path):
     """The header claims a common initial condition and target: both are copied."""
-    from se3drake.compare import compare
+    from se3drake.studies.compare import compare
     a = tmp_path / "a.yaml"
     b = tmp_path / "b.yaml"
     a.write_text("target_position: [1.0, 0.0, 0.0]\nsimulation: {duration: 0.5}\n")

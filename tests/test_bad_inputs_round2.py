@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from se3drake.cli import main
+from se3drake.cli.app import main
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG3_4 = (ROOT / "diagrams/thesis/fig3_4_path_circle_alpha3.yaml").read_text()

@@ -11,14 +11,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from se3drake import benchmark as bm
-from se3drake.attitude_stabilizer import ModifiedTrace
+from se3drake.studies import benchmark as bm
+from se3drake.reports import benchmark_report
+from se3drake.blocks.control.attitude_stabilizer import ModifiedTrace
 
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("benchmark") / "b.md"
-    assert bm.main(out, quick=True) == 0
+    assert benchmark_report.main(out, quick=True) == 0
     return out, list(bm.LAST_RUN)
 
 

@@ -1,7 +1,7 @@
 """Chapter 6: the coaxial helicopter's model, its Euler-angle controller and its laws.
 
 Each test checks a physical or mathematical identity rebuilt in
-se3drake/coaxial_helicopter.py and se3drake/euler_attitude.py, including the places
+se3drake/blocks/vehicle/coaxial_helicopter.py and se3drake/blocks/control/euler_attitude.py, including the places
 where the transcript's formulas are wrong.
 """
 
@@ -10,16 +10,16 @@ import pytest
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.analysis import Simulator
 
-from se3drake import jets
-from se3drake.actuator import Actuator, Allocation, VehicleSignals, actuated_vehicle
-from se3drake.coaxial_helicopter import CoaxialHelicopter, hover_motor_torque
-from se3drake.euler_attitude import (EulerExtraction, EulerTracker, euler_from_rotation,
-                                     euler_rate_matrix_dot)
-from se3drake.geometry import (E3, STANDARD_GRAVITY, cross, euler_rate_matrix,
-                               euler_rate_matrix_inverse, euler_to_rotation, hat)
-from se3drake.scenario import load_scenario
-from se3drake.systems import AttitudeExtractor, AttitudeTracker
-from se3drake.vehicle_plant import VehiclePlant
+from se3drake.core import jets
+from se3drake.blocks.vehicle.actuator import Actuator, Allocation, VehicleSignals, actuated_vehicle
+from se3drake.blocks.vehicle.coaxial_helicopter import CoaxialHelicopter, hover_motor_torque
+from se3drake.blocks.control.euler_attitude import (EulerExtraction, EulerTracker,
+                                                    euler_from_rotation, euler_rate_matrix_dot)
+from se3drake.core.geometry import (E3, STANDARD_GRAVITY, cross, euler_rate_matrix,
+                                    euler_rate_matrix_inverse, euler_to_rotation, hat)
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.blocks.control.systems import AttitudeExtractor, AttitudeTracker
+from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
 
 RNG = np.random.default_rng(6)
 J6 = np.array([[33e-4, -7e-6, 1e-5], [-7e-6, 34e-4, 7e-6], [1e-5, 7e-6, 183e-5]])
@@ -240,12 +240,13 @@ def test_chapter6_scenarios_load_and_differ_only_in_the_moving_mass_law():
     assert a.target_position == [-5.0, -5.0, -5.0]
     a.actuator.moving_mass_law = b.actuator.moving_mass_law
     a.name, a.description, a.simulation = b.name, b.description, b.simulation
-    from se3drake.scenario import dump_scenario
+    from se3drake.scenarios.tracking import dump_scenario
     assert dump_scenario(a) == dump_scenario(b)
 
 
 def test_short_coaxial_run_logs_the_actuator_columns(tmp_path):
-    from se3drake.simulate import run, write_outputs
+    from se3drake.run.simulate import run
+    from se3drake.reports.run_outputs import write_outputs
     sc = load_scenario(HIL)
     res = run(sc, duration=2.0, progress=False)
     summary = write_outputs(res, tmp_path, plots=True)

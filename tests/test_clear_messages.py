@@ -1,6 +1,6 @@
 """Issue 18: each bad input is one clear line naming the file and the key or option
 (exit code 2, no traceback), and a compiled run's stop names the block as the
-diagram's does.  Every case goes through ``se3drake.cli.main`` in-process."""
+diagram's does.  Every case goes through ``se3drake.cli.app.main`` in-process."""
 
 import json
 import re
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from se3drake.cli import main
+from se3drake.cli.app import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PATH_CIRCLE = ROOT / "diagrams/thesis/fig3_4_path_circle_alpha3.yaml"
@@ -85,9 +85,9 @@ def test_a_singular_stop_names_the_same_block_in_both_backends(tmp_path, capsys)
 def test_compiled_non_finite_entries_are_named_by_block_state_and_port(tmp_path):
     """The generated functions report a non-finite entry by its index; the message says
     which block's state (by name) or which output port of which block."""
-    from se3drake._system import SingularConfigurationError
-    from se3drake.scenario import load_scenario
-    from se3drake.simulate import compiled_loop
+    from se3drake.core._system import SingularConfigurationError
+    from se3drake.scenarios.tracking import load_scenario
+    from se3drake.run.simulate import compiled_loop
     cl = compiled_loop(load_scenario(_write(tmp_path, SINGULAR)), log=True)
     system, plan = cl.system, cl.plan
     ctx = system.GetMyContextFromRoot(cl.diagram.CreateDefaultContext())
@@ -184,7 +184,7 @@ def test_a_long_flat_sum_is_evaluated_without_recursion(tmp_path, capsys):
     rc, out, err = _cli(capsys, "show-scenario", _path_file(tmp_path, expr))
     assert rc == 0, err
     assert "alpha_expr" in out
-    from se3drake.paths import expression_profile
+    from se3drake.blocks.path_following.paths import expression_profile
     import numpy as np
     f = expression_profile("+".join(["1"] * 996), "k")      # 1991 characters
 

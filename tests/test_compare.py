@@ -1,5 +1,5 @@
-"""Controller comparison and the Lee-Leok-McClamroch tracker (se3drake/compare.py,
-se3drake/geometric_tracker.py)."""
+"""Controller comparison and the Lee-Leok-McClamroch tracker (se3drake/studies/compare.py,
+se3drake/blocks/control/geometric_tracker.py)."""
 
 import json
 import subprocess
@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.attitude_tracker import tracking_torque
-from se3drake.geometric_tracker import LeeGeometric
-from se3drake.geometry import hat, so3_exp
+from se3drake.blocks.control.attitude_tracker import tracking_torque
+from se3drake.blocks.control.geometric_tracker import LeeGeometric
+from se3drake.core.geometry import hat, so3_exp
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -21,7 +21,7 @@ def test_lee_torque_is_the_thesis_tracker_with_its_own_tau_d():
     tau_d = -k_R e_R - k_Omega Omegat + Omegat x J Omegat (the feed-forwards coincide)."""
     rng = np.random.default_rng(3)
     J = np.array([[1.2, 0.1, -0.05], [0.1, 1.0, 0.08], [-0.05, 0.08, 0.9]])
-    law = LeeGeometric(kR=37.0, kOmega=5.0).check()
+    law = LeeGeometric(KR=37.0, KOmega=5.0).check()
     for _ in range(20):
         Rd, R = so3_exp(rng.normal(size=3) * 2), so3_exp(rng.normal(size=3) * 2)
         W, Wd, Wd1 = rng.normal(size=(3, 3))
@@ -38,7 +38,7 @@ def test_lee_torque_is_the_thesis_tracker_with_its_own_tau_d():
 
 def test_lee_check_rejects_bad_gains():
     with pytest.raises(ValueError, match="k_R > 0"):
-        LeeGeometric(kR=0.0).check()
+        LeeGeometric(KR=0.0).check()
 
 
 def test_compare_command_tables_the_trackers(tmp_path):

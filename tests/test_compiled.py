@@ -1,4 +1,4 @@
-"""The compiled fast path (se3drake.compiled, se3drake.codegen) against the diagram.
+"""The compiled fast path (se3drake.run.compiled, se3drake.run.codegen) against the diagram.
 
 * the generator: hash-consing shares structurally equal sub-expressions, and the C and
   Python programs evaluate to what pydrake's own Expression.Evaluate gives;
@@ -18,13 +18,17 @@ import numpy as np
 import pydrake.symbolic as sym
 import pytest
 
-from se3drake import codegen, compiled
-from se3drake._system import SingularConfigurationError
-from se3drake.path_scenario import is_path_scenario_text, load_path_scenario, run_path_scenario
-from se3drake.scenario import load_scenario
-from se3drake.formation_scenario import is_formation_file
-from se3drake.vehicles import is_vehicle_file
-from se3drake.simulate import run
+from se3drake.run import codegen
+from se3drake.run import compiled
+from se3drake.run import compiled_build
+from se3drake.core._system import SingularConfigurationError
+from se3drake.scenarios.kinds import is_path_scenario_text
+from se3drake.scenarios.path import load_path_scenario
+from se3drake.run.path_run import run_path_scenario
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.scenarios.kinds import is_formation_file
+from se3drake.scenarios.vehicles import is_vehicle_file
+from se3drake.run.simulate import run
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(f for f in glob.glob(str(ROOT / "diagrams" / "**" / "*.yaml"), recursive=True)
@@ -44,7 +48,7 @@ def _evaluate_both(exprs, variables, point):
     exec(codegen.emit_python(prog, spec) + codegen.emit_python_projections([]), ns)
     y, g = [0.0] * len(nodes), [0.0]
     assert ns["f"](list(point), y, g) == 0
-    lib = compiled.build_library(codegen.emit_c(prog, spec) + codegen.emit_c_projections([]))
+    lib = compiled_build.build_library(codegen.emit_c(prog, spec) + codegen.emit_c_projections([]))
     yc = None
     if lib is not None:
         import cffi
@@ -151,7 +155,7 @@ def test_compiled_loop_equals_diagram_on_every_shipped_scenario(path):
 def _run_plain(sc, backend, duration, caching=True):
     """(final plant state, steps) of a run in 100 chunks as simulate.run integrates."""
     from pydrake.systems.analysis import Simulator
-    from se3drake.simulate import LoopRunner, configure_simulator
+    from se3drake.run.simulate import LoopRunner, configure_simulator
     r = LoopRunner(sc, backend, log=False)
     sim = Simulator(r.diagram)
     configure_simulator(sim, sc.simulation)
@@ -225,8 +229,9 @@ def test_singular_extraction_stops_compiled_run_with_time_condition_and_state(tm
 def test_generated_extraction_guards_agree_with_the_float_checks():
     """The guards the compiled code checks are the laws' own: the generated program
     fails exactly where ``singularity`` names a condition, with the same message."""
-    from se3drake.attitude_extraction import QuaternionExtraction, RotationExtraction
-    from se3drake.heading import ConstantHeading
+    from se3drake.blocks.control.attitude_extraction import (QuaternionExtraction,
+                                                             RotationExtraction)
+    from se3drake.blocks.control.heading import ConstantHeading
     for law in (RotationExtraction(ConstantHeading([1.0, 0.0, 0.0])).check(),
                 QuaternionExtraction().check()):
         x = sym.MakeVectorVariable(3, "T")
@@ -262,7 +267,7 @@ def test_euler_plant_guard_fires_from_compiled_code():
 # -- cache and fallback ------------------------------------------------------------------
 
 def test_second_build_is_cached_and_python_fallback_agrees(tmp_path, monkeypatch, capsys):
-    from se3drake.simulate import compiled_loop
+    from se3drake.run.simulate import compiled_loop
     monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
     sc = load_scenario(ROOT / "diagrams/thesis/fig5_6_quaternion_upside_down.yaml")
     first = compiled_loop(sc)
@@ -275,7 +280,7 @@ def test_second_build_is_cached_and_python_fallback_agrees(tmp_path, monkeypatch
         == mtimes
     # No C compiler: the same program as Python, with a one-line notice.
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
-    monkeypatch.setattr(compiled, "_NOTICE_SHOWN", False)
+    monkeypatch.setattr(compiled_build, "_NOTICE_SHOWN", False)
     a = run(sc, duration=0.5, progress=False, backend="compiled")
     assert "no C compiler" in capsys.readouterr().err
     monkeypatch.delenv("CC")
@@ -286,11 +291,11 @@ def test_second_build_is_cached_and_python_fallback_agrees(tmp_path, monkeypatch
 
 def test_compiled_block_projects_like_the_plant():
     """The generated Newton polar iteration equals the SVD projection the plant uses."""
-    from se3drake.geometry import project_to_so3
+    from se3drake.core.geometry import project_to_so3
     rng = np.random.default_rng(3)
     prog = codegen.Program([])
     src = codegen.emit_c(prog, []) + codegen.emit_c_projections([(0, "so3"), (9, "unit_quaternion")])
-    lib = compiled.build_library(src)
+    lib = compiled_build.build_library(src)
     if lib is None:
         pytest.skip("no C compiler")
     import cffi
@@ -314,7 +319,7 @@ def test_a_loop_that_cannot_compile_runs_as_the_diagram_with_a_notice(tmp_path, 
     monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
 
     def refuse(*args, **kwargs):
-        raise compiled.CompileError("compile_loop: block 'custom' cannot be evaluated "
+        raise compiled_build.CompileError("compile_loop: block 'custom' cannot be evaluated "
                                     "symbolically")
     monkeypatch.setattr(compiled, "trace", refuse)
     sc = load_scenario(ROOT / "diagrams/thesis/fig5_6_quaternion_upside_down.yaml")

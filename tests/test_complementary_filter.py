@@ -9,11 +9,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Linearize
 
-from se3drake.complementary_filter import (ComplementaryFilter, ComplementaryFilterSystem,
-                                           innovation)
-from se3drake.geometry import euler_to_rotation, rotation_angle, so3_exp
-from se3drake.sensors import SensorSuite, add_sensors
-from se3drake.vehicle_plant import VehiclePlant
+from se3drake.blocks.estimation.complementary_filter import (ComplementaryFilter,
+                                                             ComplementaryFilterSystem,
+                                                             innovation)
+from se3drake.core.geometry import euler_to_rotation, rotation_angle, so3_exp
+from se3drake.blocks.estimation.sensors import SensorSuite, add_sensors
+from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
 
 BIAS = np.array([0.1, -0.05, 0.2])
 R0 = euler_to_rotation([0.3, -0.2, 1.0])

@@ -1,4 +1,4 @@
-"""Sampled-data loops and the delay margin (se3drake/delay_margin.py)."""
+"""Sampled-data loops and the delay margin (se3drake/studies/delay_margin.py)."""
 
 import copy
 import json
@@ -14,9 +14,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LinearSystem
 
-from se3drake import delay_margin as dm
-from se3drake.sample_and_hold import SampleAndHold, SampleAndHoldDelay, delay_split
-from se3drake.scenario import Scenario
+from se3drake.studies import delay_margin as dm
+from se3drake.studies import sampled_data
+from se3drake.studies import delay_margin_open_loop
+from se3drake.studies import delay_margin_simulation
+from se3drake.blocks.sample_and_hold import SampleAndHold, SampleAndHoldDelay, delay_split
+from se3drake.scenarios.tracking import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -35,7 +38,7 @@ def _scalar_open_loop(a, b, k):
     diagram = builder.Build()
     ctx = diagram.CreateDefaultContext()
     diagram.GetInputPort("hold_output").FixValue(ctx, [0.0])
-    return dm.linearize_ports(diagram, ctx, "hold_output", "hold_input")
+    return delay_margin_open_loop.linearize_ports(diagram, ctx, "hold_output", "hold_input")
 
 
 def _closed_form_roots(a, b, k, h, d):
@@ -73,7 +76,7 @@ def test_scalar_loop_matches_closed_form(d):
     a, b, k, h = 2.0, 3.0, 1.5, 0.05
     A, B, C, D = _scalar_open_loop(a, b, k)
     assert np.allclose([A[0, 0], B[0, 0], C[0, 0], D[0, 0]], [-a, b, -k, 0.0])
-    M, q, r = dm.sampled_data_matrix(A, B, C, D, h, d)
+    M, q, r = sampled_data.sampled_data_matrix(A, B, C, D, h, d)
     assert M.shape == (2 + q, 2 + q)
     _same_multiset(np.linalg.eigvals(M), _closed_form_roots(a, b, k, h, d), 1e-6)
 
@@ -87,7 +90,7 @@ def test_zero_delay_is_plain_zoh():
     B = rng.normal(size=(4, 2))
     C = rng.normal(size=(2, 4))
     h = 0.07
-    M, q, r = dm.sampled_data_matrix(A, B, C, np.zeros((2, 2)), h, 0.0)
+    M, q, r = sampled_data.sampled_data_matrix(A, B, C, np.zeros((2, 2)), h, 0.0)
     assert (q, r) == (0, 0.0)
     d = DiscreteTimeApproximation(LinearSystem(A, B, C, np.zeros((2, 2))), h)
     ref = np.linalg.eigvals(d.A() + d.B() @ C)
@@ -102,14 +105,14 @@ def test_drake_zoh_equals_matrix_exponential():
     A = rng.normal(size=(6, 6))
     B = rng.normal(size=(6, 3))
     for tau in (1e-4, 0.013, 0.3, 1.7):
-        P1, G1 = dm.zoh(A, B, tau)
-        P2, G2 = dm.zoh_expm(A, B, tau)
+        P1, G1 = sampled_data.zoh(A, B, tau)
+        P2, G2 = sampled_data.zoh_expm(A, B, tau)
         assert np.allclose(P1, P2, rtol=1e-10, atol=1e-12)
         assert np.allclose(G1, G2, rtol=1e-10, atol=1e-12)
     # expm itself on a rotation generator: exp(S(w) t) is the rotation by |w| t
-    from se3drake.geometry import hat, so3_exp
+    from se3drake.core.geometry import hat, so3_exp
     w = np.array([0.3, -1.2, 2.0])
-    assert np.allclose(dm.expm(hat(w) * 2.5), so3_exp(2.5 * w), atol=1e-12)
+    assert np.allclose(sampled_data.expm(hat(w) * 2.5), so3_exp(2.5 * w), atol=1e-12)
 
 
 def _simulate_hold_loop(A, B, C, D, h, d, x0, periods):
@@ -146,7 +149,7 @@ def test_one_period_map_reproduces_the_simulated_block(d):
     D = np.array([[0.3]])
     h = 0.04
     x0 = np.array([1.0, -0.5])
-    M, q, r = dm.sampled_data_matrix(A, B, C, D, h, d)
+    M, q, r = sampled_data.sampled_data_matrix(A, B, C, D, h, d)
     z = np.concatenate([x0, np.zeros(q + 1)])        # the block starts with zeros
     pred = [x0]
     for _ in range(40):
@@ -162,8 +165,8 @@ def test_spectral_radius_is_continuous_across_delay_split():
     A, B, C, D = _scalar_open_loop(1.0, 2.0, 3.0)
     h = 0.1
     for q in (0, 2):
-        rho_left = dm.spectrum(dm.sampled_data_matrix(A, B, C, D, h, (q + 1) * h - 1e-9)[0])[1]
-        rho_at = dm.spectrum(dm.sampled_data_matrix(A, B, C, D, h, (q + 1) * h)[0])[1]
+        rho_left = sampled_data.spectrum(sampled_data.sampled_data_matrix(A, B, C, D, h, (q + 1) * h - 1e-9)[0])[1]
+        rho_at = sampled_data.spectrum(sampled_data.sampled_data_matrix(A, B, C, D, h, (q + 1) * h)[0])[1]
         assert abs(rho_left - rho_at) < 1e-6
 
 
@@ -172,7 +175,7 @@ def test_non_monotone_stability_in_the_delay():
     position feedback loses damping when k sin(w tau) > 2 zeta w^2 and regains it half
     a period later.  The margin is the first crossing, and the return is reported."""
     w, zeta, k, h = 1.0, 0.02, 0.1, 0.05
-    part = dm.OpenLoop.from_matrices([[0.0, 1.0], [-w * w, -2.0 * zeta * w]], [[0.0], [1.0]],
+    part = delay_margin_open_loop.OpenLoop.from_matrices([[0.0, 1.0], [-w * w, -2.0 * zeta * w]], [[0.0], [1.0]],
                                      [[-k, 0.0]], period=h)
     res = dm.max_stable_delay(part, max_delay=4.0, beyond=20.0)
     # The delay-differential equation crosses at s = j W with W^2 = w^2 + k cos(W tau),
@@ -195,7 +198,7 @@ def test_non_monotone_stability_in_the_delay():
 
 
 def test_unstable_at_zero_delay_has_no_margin():
-    part = dm.OpenLoop.from_matrices([[0.5]], [[1.0]], [[-0.1]], period=0.1)  # too weak
+    part = delay_margin_open_loop.OpenLoop.from_matrices([[0.5]], [[1.0]], [[-0.1]], period=0.1)  # too weak
     res = dm.max_stable_delay(part, max_delay=1.0)
     assert res["max_stable_delay_s"] is None and not res["stable_at_zero_delay"]
 
@@ -205,8 +208,8 @@ def test_unstable_at_zero_delay_has_no_margin():
 # ----------------------------------------------------------------------------------------
 
 def _vehicle(h=0.005, d=0.01, heading=(1.0, 0.0, 0.0)):
-    from se3drake.attitude_extraction import RotationExtraction
-    from se3drake.heading import ConstantHeading
+    from se3drake.blocks.control.attitude_extraction import RotationExtraction
+    from se3drake.blocks.control.heading import ConstantHeading
     sc = Scenario()
     sc.extraction = RotationExtraction(ConstantHeading(list(heading)))
     sc.sample_and_hold = SampleAndHold(h, d, ["u2", "u3", "u4"])
@@ -215,13 +218,13 @@ def _vehicle(h=0.005, d=0.01, heading=(1.0, 0.0, 0.0)):
 
 @pytest.fixture(scope="module")
 def vehicle_part():
-    return dm.open_loop(_vehicle())
+    return delay_margin_open_loop.open_loop(_vehicle())
 
 
 def test_vehicle_open_loop_is_tangent_and_consistent(vehicle_part):
     """The cut loop at hover: on the tangent space (12 of 18), no input into the normal
     directions, and closing the hold by a wire gives `se3drake linearize`'s spectrum."""
-    from se3drake.stability import linearize_scenario
+    from se3drake.studies.stability import linearize_scenario
     p = vehicle_part
     assert p.A.shape == (12, 12) and p.B.shape == (12, 3) and p.C.shape == (3, 12)
     assert p.info["input_normal_leak"] < 1e-12 and p.info["max_abs_D"] == 0.0
@@ -241,7 +244,7 @@ def test_vehicle_open_loop_is_tangent_and_consistent(vehicle_part):
     assert errs[0] > errs[1] > errs[2] and errs[1] / errs[2] == pytest.approx(2.0, rel=0.1)
     # the full embedding gives the same spectrum plus exp(-k_manifold h), 6 times
     A, B, C, D = p.info["embedding"]
-    lam_full = np.linalg.eigvals(dm.sampled_data_matrix(A, B, C, D, 0.005, 0.013)[0])
+    lam_full = np.linalg.eigvals(sampled_data.sampled_data_matrix(A, B, C, D, 0.005, 0.013)[0])
     lam_t = np.linalg.eigvals(p.matrix(0.013))
     _same_multiset(lam_full, np.concatenate([lam_t, [np.exp(-10.0 * 0.005)] * 6]), 1e-6)
 
@@ -252,9 +255,9 @@ def test_delay_margin_is_coordinate_free():
     level attitude the ZYX increments are the body rotation vector, so even the
     tangent matrices agree.)"""
     sc = _vehicle(d=0.013, heading=(0.0, 1.0, 0.0))
-    a = dm.open_loop(sc)
+    a = delay_margin_open_loop.open_loop(sc)
     sc.vehicle.representation = "euler"
-    b = dm.open_loop(sc)
+    b = delay_margin_open_loop.open_loop(sc)
     assert b.info["embedding_dimension"] == 12 and b.A_n.size == 0
     assert a.info["embedding_dimension"] == 18 and a.A_n.shape == (6, 6)
     assert np.allclose(a.A, b.A, atol=1e-9) and np.allclose(a.B, b.B)
@@ -280,7 +283,7 @@ def test_fast_attitude_stage_margin_and_simulation(vehicle_part):
     pm = math.atan(KO * wc / K)
     assert d == pytest.approx(pm / wc - h / 2, abs=1e-3)
     assert 0.010 < d < 0.02
-    chk = dm.simulation_check(_vehicle(), d, p)
+    chk = delay_margin_simulation.simulation_check(_vehicle(), d, p)
     stable_run, unstable_run = chk["runs"]
     assert stable_run["predicted_stable"] and stable_run["observed"] == "decays"
     assert not unstable_run["predicted_stable"] and unstable_run["observed"] == "grows"
@@ -341,7 +344,7 @@ def test_actuator_states_are_euclidean_and_add_their_lag(vehicle_part):
     sc = _vehicle()
     sc.actuator = _Lag(0.004)
     sc.sample_and_hold = SampleAndHold(0.005, 0.01, ["c2", "c3", "c4"])
-    p = dm.open_loop(sc)
+    p = delay_margin_open_loop.open_loop(sc)
     assert p.A.shape == (16, 16) and p.channels == ["c2", "c3", "c4"]
     assert any(g == "actuator" and len(ix) == 4 for g, ix in p.info["groups"])
     d0 = dm.max_stable_delay(vehicle_part)["max_stable_delay_s"]
@@ -353,10 +356,10 @@ def test_filter_loop_with_a_hold_keeps_the_margin(vehicle_part):
     """With the complementary filter in the loop (R_hat on SO(3) reduced too) the
     estimation error is autonomous (stability.py's derivation), so the hold on the
     torques sees the same loop: the same margin, plus the filter's poles."""
-    from se3drake.scenario import load_scenario
+    from se3drake.scenarios.tracking import load_scenario
     sc = load_scenario(ROOT / "diagrams/thesis/fig5_7_filter_upright.yaml")
     sc.sample_and_hold = SampleAndHold(0.005, 0.01, ["u2", "u3", "u4"])
-    p = dm.open_loop(sc)
+    p = delay_margin_open_loop.open_loop(sc)
     assert p.info["embedding_dimension"] == 30 and p.A.shape == (18, 18)
     assert p.A_n.shape == (12, 12) and p.info["input_normal_leak"] < 1e-12
     d0 = dm.max_stable_delay(vehicle_part)["max_stable_delay_s"]
@@ -372,15 +375,15 @@ def test_chapter6_coaxial_helicopter_at_the_thesis_delay():
     """Euler plant (no normal directions), rotor and moving-mass servo states, the
     hold on rx, ry (h = 30 ms, d = 0.2 s): the printed moving-mass law (a fifth of the
     commanded torque) is stable at 0.2 s, the self-consistent one is not."""
-    from se3drake.scenario import load_scenario
+    from se3drake.scenarios.tracking import load_scenario
     hil, sc_ = (load_scenario(p) for p in COAXIAL)
-    a = dm.open_loop(hil)
+    a = delay_margin_open_loop.open_loop(hil)
     n_act = len(hil.actuator.state_names)
     assert a.A_n.size == 0 and a.A.shape == (12 + n_act, 12 + n_act)
     assert a.channels == ["rx", "ry"] and a.info["hover_hold_mismatch"] < 1e-12
     assert a.radius(0.2) < 1.0
     assert dm.max_stable_delay(a)["max_stable_delay_s"] > 0.2
-    b = dm.open_loop(sc_)
+    b = delay_margin_open_loop.open_loop(sc_)
     assert b.radius(0.2) > 1.0
     assert dm.max_stable_delay(b)["max_stable_delay_s"] < 0.2
 

@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.scenario import load_scenario
-from se3drake.simulate import CSV_COLUMNS, run, summarize, trajectory_table
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.run.tables import CSV_COLUMNS, trajectory_table
+from se3drake.run.simulate import run
+from se3drake.run.summary import summarize
 
 THESIS = Path(__file__).resolve().parents[1] / "diagrams" / "thesis"
 DISTURBED = ["fig5_3_rotation_upright_disturbed", "fig5_4_rotation_upside_down_disturbed"]

@@ -1,4 +1,4 @@
-"""Aerodynamic drag (se3drake/drag.py): the law against hand computations, its
+"""Aerodynamic drag (se3drake/blocks/environment/drag.py): the law against hand computations, its
 dissipativity, the smooth speed, scalar conversion, and the drag acting on the
 VehiclePlant (drift with a constant wind; Linearize at hover).
 
@@ -14,11 +14,11 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Linearize
 
-from se3drake.actuator import add_wrench_sum, hover_control
-from se3drake.drag import AerodynamicDrag, Drag, add_drag, smooth_speed
-from se3drake.geometry import euler_to_rotation, rotation_to_quaternion
-from se3drake.vehicle_plant import VehiclePlant
-from se3drake.wind import ConstantWind, add_wind
+from se3drake.blocks.vehicle.actuator import add_wrench_sum, hover_control
+from se3drake.blocks.environment.drag import AerodynamicDrag, Drag, add_drag, smooth_speed
+from se3drake.core.geometry import euler_to_rotation, rotation_to_quaternion
+from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
+from se3drake.blocks.environment.wind import ConstantWind, add_wind
 
 M, G = 2.0, 9.81
 R_TILT = euler_to_rotation(np.array([0.3, -0.4, 1.1]))
@@ -106,7 +106,7 @@ def test_drag_is_zero_in_still_relative_air_and_dissipative():
         v, w = rng.normal(0, 5, 3), rng.normal(0, 5, 3)
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
-        from se3drake.geometry import quat_to_rotation
+        from se3drake.core.geometry import quat_to_rotation
         R = quat_to_rotation(q)
         u1 = rng.uniform(0.0, 3 * M * G)
         F = drag_output(FULL, v, w, R, u1)[0:3]

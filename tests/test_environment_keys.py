@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.geometry import E3
-from se3drake.scenario import load_scenario
-from se3drake.simulate import run, summarize
-from se3drake.vehicles import is_vehicle_file
+from se3drake.core.geometry import E3
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.run.simulate import run
+from se3drake.run.summary import summarize
+from se3drake.scenarios.vehicles import is_vehicle_file
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ("name: {name}\ninitial: {{position: [0.0, 0.0, 0.0], "
@@ -30,7 +31,7 @@ def _rest_point(sc):
     vehicle's weight, the drag of the wind and the thrust T_d(e) of the translational
     law (with the extraction's attitude R(T_d), u1 = |T_d|) balance.  Newton's method
     on the 3 unknowns, derivatives by central differences."""
-    from se3drake.scenario import controller_value
+    from se3drake.scenarios.tracking import controller_value
     v = sc.vehicle
     law = sc.translational.check(controller_value(sc, "gravity"))
     mc, gc = controller_value(sc, "mass"), controller_value(sc, "gravity")
@@ -72,7 +73,7 @@ def test_a_constant_wind_through_drag_is_a_force_the_loop_holds_off_downwind():
     The rest attitude is *not* R_d: the translational jet takes the acceleration along
     the model (4.1)-(4.2), which has no drag, so it sees -F/m and its Omega_d is not
     zero at rest (Remark 4.3.2's exactness holds for the modelled loop only)."""
-    from se3drake.simulate import build
+    from se3drake.run.simulate import build
     offsets = []
     for speed in (1.0, 3.0, 5.0):
         sc, res = _wind_run(speed)
@@ -118,7 +119,7 @@ def test_a_wrong_mass_in_the_controller_gives_the_predicted_offset():
 
 
 def test_the_controller_model_reaches_the_stages_not_the_plant():
-    from se3drake.simulate import build
+    from se3drake.run.simulate import build
     sc = load_scenario(data=BASE.format(name="m", T=1.0)
                        + "controller_model: {mass: 1.5, inertia: [[2, 0, 0], [0, 2, 0], "
                        "[0, 0, 2]], gravity: 9.7}\n")
@@ -131,7 +132,7 @@ def test_the_controller_model_reaches_the_stages_not_the_plant():
 def test_linearize_sees_the_drag():
     """Linear drag D on the point mass: e'' = -kp e - (kd + d/m) e' per axis, so the
     translational poles move to the roots of s^2 + (kd + d/m) s + kp."""
-    from se3drake.stability import linearize_scenario
+    from se3drake.studies.stability import linearize_scenario
     d = 0.8
     sc = load_scenario(data=BASE.format(name="lin", T=1.0)
                        + f"drag: {{rotor_drag: [{d}, {d}, {d}]}}\n")
@@ -145,9 +146,9 @@ def test_linearize_sees_the_drag():
 
 
 def _shipped_position_loops():
-    from se3drake.path_scenario import is_path_scenario_text
+    from se3drake.scenarios.kinds import is_path_scenario_text
     files = sorted(glob.glob(str(ROOT / "diagrams/**/*.yaml"), recursive=True))
-    from se3drake.formation_scenario import is_formation_file
+    from se3drake.scenarios.kinds import is_formation_file
     return [f for f in files if not is_vehicle_file(f) and not is_formation_file(f)
             and not is_path_scenario_text(Path(f).read_text())]
 
@@ -170,7 +171,7 @@ def test_wind_and_drag_plug_into_every_shipped_loop(path):
 
 def test_drag_converts_to_autodiff_in_a_loop():
     from pydrake.systems.primitives import Linearize  # noqa: F401
-    from se3drake.simulate import build
+    from se3drake.run.simulate import build
     sc = load_scenario(data=BASE.format(name="ad", T=1.0)
                        + "wind: !ConstantWind {velocity: [3.0, 0.0, 0.0]}\n"
                        "drag: {rotor_drag: [0.3, 0.3, 0.1], thrust_scaled: true}\n")

@@ -16,9 +16,9 @@ import pytest
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
 import se3drake as s
-from se3drake.attitude_tracker import quaternion_error
-from se3drake.geometry import hat, quat_multiply, quat_to_rotation, so3_exp
-from se3drake.systems import translational_jet
+from se3drake.blocks.control.attitude_tracker import quaternion_error
+from se3drake.core.geometry import hat, quat_multiply, quat_to_rotation, so3_exp
+from se3drake.blocks.control.systems import translational_jet
 
 J_FULL = np.array([[1.2, 0.1, -0.05], [0.1, 1.0, 0.08], [-0.05, 0.08, 0.9]])
 

@@ -11,11 +11,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.primitives import RandomSource
 
 import se3drake as s
-from se3drake.complementary_filter import ComplementaryFilter, MeasuredState
-from se3drake.geometry import rotation_angle
-from se3drake.scenario import ScenarioError, load_scenario
-from se3drake.simulate import (CSV_COLUMNS, ESTIMATOR_COLUMNS, build, configure_simulator,
-                               initial_state, run, summarize, trajectory_table)
+from se3drake.blocks.estimation.complementary_filter import ComplementaryFilter, MeasuredState
+from se3drake.core.geometry import rotation_angle
+from se3drake.scenarios.tracking import ScenarioError, load_scenario
+from se3drake.run.tables import CSV_COLUMNS, ESTIMATOR_COLUMNS, trajectory_table
+from se3drake.run.simulate import build, configure_simulator, initial_state, run
+from se3drake.run.summary import summarize
 
 THESIS = Path(__file__).resolve().parents[1] / "diagrams" / "thesis"
 FILTER = ["fig5_7_filter_upright", "fig5_10_filter_upside_down"]
@@ -104,7 +105,7 @@ def test_old_scenarios_unchanged_bit_for_bit():
 
 def test_write_outputs_with_filter(runs, tmp_path):
     import json
-    from se3drake.simulate import write_outputs
+    from se3drake.reports.run_outputs import write_outputs
     summ = write_outputs(runs["fig5_10_filter_upside_down"], tmp_path)
     for f in ("estimate_error.png", "bias_estimate.png", "trajectory.png"):
         assert (tmp_path / f).stat().st_size > 10_000 and f in summ["files"]

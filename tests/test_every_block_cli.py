@@ -10,7 +10,7 @@ a schema later is therefore run here without editing this file, except that
 configure it (its fields, and what else the file needs with it).
 
 Each case starts from a shipped scenario of its kind (:data:`BASES`), puts the member in
-its place, writes the file to ``tmp_path`` and runs ``se3drake.cli.main(["simulate", ...,
+its place, writes the file to ``tmp_path`` and runs ``se3drake.cli.app.main(["simulate", ...,
 "--duration", "0.3"])`` in-process: exit 0, a summary.json with ``status: completed`` and
 a finite final error.
 
@@ -33,11 +33,11 @@ from typing import NamedTuple, Optional, Union
 
 import pytest
 
-from se3drake.cli import main
-from se3drake.formation_scenario import FormationScenario
-from se3drake.path_scenario import PathScenario
-from se3drake.scenario import Scenario
-from se3drake.vehicles import Tagged, dump_yaml, load_yaml
+from se3drake.cli.app import main
+from se3drake.scenarios.formation import FormationScenario
+from se3drake.scenarios.path import PathScenario
+from se3drake.scenarios.tracking import Scenario
+from se3drake.scenarios.vehicles import Tagged, dump_yaml, load_yaml
 
 # numpy's "invalid value encountered" on object arrays of symbolic Expressions (drake
 # issue 17898): pydrake filters it when imported, pytest resets the filters per test.
@@ -267,7 +267,7 @@ def test_every_member_simulates(key, steps, tmp_path, capsys):
         assert summary.get("reference", tag) == tag
 
 
-# -- kind recognition: flow-style files (se3drake.kinds) --------------------------------
+# -- kind recognition: flow-style files (se3drake.scenarios.kinds) --------------------------------
 
 FLOW_PATH = (
     "{name: flow_path, vehicle: {mass: 2.0, inertia: [1.2416, 1.2416, 1.2416]}, "
@@ -301,9 +301,9 @@ FLOW_TEMPLATE = (
     ("[1, 2]\n", "position"), ("{unclosed: [\n", "position"),   # the loader says why
 ])
 def test_scenario_kind_reads_the_top_level_keys(text, kind):
-    from se3drake.formation_scenario import is_formation_scenario_text
-    from se3drake.kinds import scenario_kind
-    from se3drake.path_scenario import is_path_scenario_text
+    from se3drake.scenarios.kinds import is_formation_scenario_text
+    from se3drake.scenarios.kinds import scenario_kind
+    from se3drake.scenarios.kinds import is_path_scenario_text
     assert scenario_kind(text) == kind
     assert is_path_scenario_text(text) == (kind == "path")
     assert is_formation_scenario_text(text) == (kind == "formation")
@@ -341,7 +341,7 @@ def test_flow_style_template_formation_is_shown_as_a_formation(tmp_path, capsys)
 # -- the Helix (reference.py): Circle's closed form plus a climb ----------------------
 
 def test_helix_is_the_circle_plus_a_climb():
-    from se3drake.reference import Circle, Helix
+    from se3drake.blocks.reference.analytic import Circle, Helix
     fields = dict(center=[1.0, -2.0, -3.0], radius=3.0, speed=2.0, phase=0.4, direction=-1.0,
                   yaw_mode="tangent", yaw=0.1)
     c, h = Circle(**fields).check(), Helix(**fields, climb_rate=0.5).check()
@@ -361,8 +361,8 @@ def test_first_lap_of_a_helix_is_one_turn():
     """simulate.first_lap_time (where every !Helix run failed: AttributeError
     'angular_rate'); the README's helix through the CLI is a case of
     test_every_member_simulates."""
-    from se3drake.reference import Circle, Helix
-    from se3drake.simulate import first_lap_time
+    from se3drake.blocks.reference.analytic import Circle, Helix
+    from se3drake.run.summary import first_lap_time
     helix = Helix(center=[0, 0, -2], radius=3, speed=2, climb_rate=0.5)
     assert first_lap_time(helix) == pytest.approx(2 * math.pi * 3 / 2)
     assert first_lap_time(Helix(period=7.0, direction=-1.0)) == pytest.approx(7.0)

@@ -7,7 +7,7 @@ translational stage must take its jet along the tracker's thrust law (``u1 = |T_
 for (4.6)/(4.8) and Section 6.1, ``-T_d . R e3`` for Lee et al.'s tracker).
 
 For every tracker and translational stage this file builds the closed loop
-(:func:`~se3drake.position_loop.build_position_loop`), and at random states, many far
+(:func:`~se3drake.loops.position_loop.build_position_loop`), and at random states, many far
 from hover (upside down, large velocities and rates), compares the extraction's output
 with central differences along the closed-loop vector field f: the state steps by
 ``+-h f(x)`` (and the time by ``+-h``, which matters with a time-varying reference):
@@ -29,13 +29,13 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 import se3drake as s
-from se3drake.attitude_stabilizer import (MAGNITUDE_THRUST, MagnitudeThrust, ProjectedThrust,
-                                          thrust_law_of)
-from se3drake.euler_attitude import EulerExtraction, EulerTracker
-from se3drake.geometric_tracker import LeeGeometric
-from se3drake.geometry import quat_conjugate, quat_multiply, so3_exp
-from se3drake.heading import YawReference
-from se3drake.systems import TranslationalController, translational_jet
+from se3drake.blocks.control.attitude_stabilizer import (MAGNITUDE_THRUST, MagnitudeThrust,
+                                                         ProjectedThrust, thrust_law_of)
+from se3drake.blocks.control.euler_attitude import EulerExtraction, EulerTracker
+from se3drake.blocks.control.geometric_tracker import LeeGeometric
+from se3drake.core.geometry import quat_conjugate, quat_multiply, so3_exp
+from se3drake.blocks.control.heading import YawReference
+from se3drake.blocks.control.systems import TranslationalController, translational_jet
 
 MASS, GRAV = 2.0, 9.81
 J_FULL = np.array([[1.2, 0.1, -0.05], [0.1, 1.0, 0.08], [-0.05, 0.08, 0.9]])

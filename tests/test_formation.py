@@ -1,4 +1,4 @@
-"""Formation control (se3drake.formation, formation_system, formation_loop).
+"""Formation control (se3drake.blocks.formation.law, formation_system, formation_loop).
 
 * the graph's checks (reachability from the pinned set, weights) and the law's
   conditions (Section 5.1, Theorem 4.3.1 (i), the linear stability of Ren 2008), each
@@ -22,21 +22,23 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.primitives import Linearize
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.attitude_extraction import QuaternionExtraction, RotationExtraction
-from se3drake.attitude_stabilizer import (MagnitudeThrust, ModifiedTrace, ProjectedThrust,
-                                          QuaternionPD)
-from se3drake.formation import (FormationLaw, Graph, formation_error, min_separation,
-                                predicted_poles, ren_condition)
-from se3drake.formation_loop import (FormationVehicle, attitude_error_poles,
-                                     build_formation_loop, formation_bases, hover_states)
-from se3drake.formation_system import FormationController, neighbour_port, tx_jet_port
-from se3drake.geometric_tracker import LeeGeometric
-from se3drake.geometry import quat_conjugate, quat_multiply, so3_exp
-from se3drake.heading import YawReference
-from se3drake.nested_saturation import NestedSaturation
-from se3drake.sample_and_hold import SampleAndHold
-from se3drake.stability import _match, reduce_to_tangent
-from se3drake.systems import translational_jet
+from se3drake.blocks.control.attitude_extraction import QuaternionExtraction, RotationExtraction
+from se3drake.blocks.control.attitude_stabilizer import (MagnitudeThrust, ModifiedTrace,
+                                                         ProjectedThrust, QuaternionPD)
+from se3drake.blocks.formation.law import (FormationLaw, formation_error, min_separation,
+                                           predicted_poles, ren_condition)
+from se3drake.blocks.formation.graph import Graph
+from se3drake.loops.formation_loop import FormationVehicle, build_formation_loop, hover_states
+from se3drake.studies.formation_analysis import attitude_error_poles, formation_bases
+from se3drake.blocks.formation.formation_system import (FormationController, neighbour_port,
+                                                        tx_jet_port)
+from se3drake.blocks.control.geometric_tracker import LeeGeometric
+from se3drake.core.geometry import quat_conjugate, quat_multiply, so3_exp
+from se3drake.blocks.control.heading import YawReference
+from se3drake.blocks.control.nested_saturation import NestedSaturation
+from se3drake.blocks.sample_and_hold import SampleAndHold
+from se3drake.studies.stability import _match, reduce_to_tangent
+from se3drake.blocks.control.systems import translational_jet
 
 GRAV = 9.81
 H = 1e-5
@@ -460,7 +462,7 @@ def test_triangle_with_one_vehicle_upside_down_converges_to_the_formation():
 @pytest.mark.parametrize("link_delay", [None, SampleAndHold(period=0.05, delay=0.12)],
                          ids=["live", "held_links"])
 def test_compiled_formation_loop_equals_the_diagram(tmp_path, monkeypatch, link_delay):
-    from se3drake.compiled import compile_loop
+    from se3drake.run.compiled import compile_loop
     monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path))
     g = Graph.leader_follower(3, [[1, 0], [2, 0], [2, 1]])
     law = FormationLaw(g, TRIANGLE, max_reference_acceleration=[1.0, 1.0, 0.6])

@@ -1,4 +1,4 @@
-"""Formation scenario files end to end (se3drake.formation_scenario, formation_analysis):
+"""Formation scenario files end to end (se3drake.scenarios.formation, formation_analysis):
 the three shipped formations converge (compiled loop), ``linearize`` agrees with the
 design prediction, ``delay-margin`` reports the link margin with an agreeing simulation
 check, Monte Carlo counts convergence, bad files exit 2 with one line naming the key,
@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.cli import main
-from se3drake.formation_scenario import (csv_columns, load_formation, run_formation,
-                                         summarize_formation)
+from se3drake.cli.app import main
+from se3drake.run.formation_run import csv_columns, run_formation, summarize_formation
+from se3drake.scenarios.formation import load_formation
 
 ROOT = Path(__file__).resolve().parents[1]
 DIR = ROOT / "diagrams" / "formation"
@@ -61,7 +61,7 @@ def test_simulate_writes_prefixed_csv_and_summary(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", FILES)
 def test_linearize_agrees_with_the_prediction(name, tmp_path):
-    from se3drake.formation_analysis import linearize_formation
+    from se3drake.studies.formation_analysis import linearize_formation
     if name == "triangle_leader_follower":       # through the command
         assert main(["linearize", str(DIR / f"{name}.yaml"), "--out", str(tmp_path)]) == 0
         rep = json.loads((tmp_path / "stability.json").read_text())
@@ -155,7 +155,7 @@ def test_out_is_checked_before_the_run(tmp_path, capsys):
 
 
 def test_formation_montecarlo_refuses_options_it_would_ignore(tmp_path, capsys):
-    from se3drake.cli import main
+    from se3drake.cli.app import main
     f = Path(__file__).resolve().parents[1] / "diagrams/formation/square_consensus.yaml"
     for extra in (["--workers", "2"], ["--position-range", "3"], ["--rate-range", "0.5"]):
         code = main(["montecarlo", str(f), "--samples", "2", "--out", str(tmp_path / "o")]

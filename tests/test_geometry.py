@@ -1,4 +1,4 @@
-"""Property tests of se3drake.geometry: so(3), SO(3), unit quaternions, ZYX Euler angles.
+"""Property tests of se3drake.core.geometry: so(3), SO(3), unit quaternions, ZYX Euler angles.
 
 Every test draws its samples from a seeded ``numpy.random.default_rng`` so a
 failure is reproducible.  The conventions checked are the ones written in the
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 
-from se3drake import geometry as g
+from se3drake.core import geometry as g
 
 N = 50  # samples per property
 

@@ -15,9 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from se3drake import outputs
-from se3drake.cli import main
-from se3drake.errors import InputError
+from se3drake.core import outputs
+from se3drake.core import output_manifest
+from se3drake.core import files as outputs_files
+from se3drake.cli.app import main
+from se3drake.core.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 SIM = ["simulate", "--duration", "0.2", "--no-plots"]
@@ -60,7 +62,7 @@ def area(tmp_path):
 
 
 def _plant(out, files):
-    (out / outputs.MANIFEST).write_text(json.dumps({"files": files}))
+    (out / output_manifest.MANIFEST).write_text(json.dumps({"files": files}))
 
 
 HOSTILE = {
@@ -85,7 +87,7 @@ def test_a_hostile_manifest_is_refused_before_any_work_and_nothing_outside_is_to
     _plant(out, ["trajectory.csv", entry, "summary.json"])
     before = _snapshot(area, skip=out)
     inside = _snapshot(out)
-    from se3drake import simulate
+    from se3drake.run import simulate
     ran = []
     real_run = simulate.run
     monkeypatch.setattr(simulate, "run", lambda *a, **k: (ran.append(1), real_run(*a, **k))[1])
@@ -93,7 +95,7 @@ def test_a_hostile_manifest_is_refused_before_any_work_and_nothing_outside_is_to
         code = main(SIM + ["--out", str(out)] + extra)
         err = capsys.readouterr().err
         assert code == 2, err
-        assert outputs.MANIFEST in err and repr(entry) in err and "files[1]" in err, err
+        assert output_manifest.MANIFEST in err and repr(entry) in err and "files[1]" in err, err
         assert "--out" in err and "Traceback" not in err
         assert len(err.strip().splitlines()) == 1
     assert not ran                                   # refused before the run
@@ -118,23 +120,23 @@ def test_own_files_and_commit_skip_unsafe_entries(area):
     assert _snapshot(area, skip=out) == before
     assert not (out / "stale.txt").exists()          # the one safe stale entry
     assert (out / "plots").is_symlink()
-    assert json.loads((out / outputs.MANIFEST).read_text())["files"] == ["trajectory.csv"]
+    assert json.loads((out / output_manifest.MANIFEST).read_text())["files"] == ["trajectory.csv"]
 
 
 def test_a_corrupt_manifest_counts_as_a_foreign_file(area, capsys):
     area, out = area
-    (out / outputs.MANIFEST).write_text("{not json")
+    (out / output_manifest.MANIFEST).write_text("{not json")
     (out / "old_plot.png").write_text("maybe the tool's, maybe not\n")
     (out / "trajectory.csv").write_text("t\n")
     before = _snapshot(area, skip=out)
     assert main(SIM + ["--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert outputs.MANIFEST in err and "not valid JSON" in err and "--force" in err
-    assert (out / outputs.MANIFEST).read_text() == "{not json"
+    assert output_manifest.MANIFEST in err and "not valid JSON" in err and "--force" in err
+    assert (out / output_manifest.MANIFEST).read_text() == "{not json"
     # --force: the tool's names are replaced, nothing the manifest cannot vouch for goes
     assert main(SIM + ["--out", str(out), "--force"]) == 0
     assert (out / "old_plot.png").read_text() == "maybe the tool's, maybe not\n"
-    files = json.loads((out / outputs.MANIFEST).read_text())["files"]
+    files = json.loads((out / output_manifest.MANIFEST).read_text())["files"]
     assert set(files) == {"trajectory.csv", "summary.json"}
     assert (out / "trajectory.csv").read_text() != "t\n"
     assert _snapshot(area, skip=out) == before
@@ -144,7 +146,7 @@ def test_a_corrupt_manifest_counts_as_a_foreign_file(area, capsys):
 def test_a_manifest_of_the_wrong_shape_is_not_trusted(content, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
-    (out / outputs.MANIFEST).write_text(content)
+    (out / output_manifest.MANIFEST).write_text(content)
     with pytest.raises(InputError, match="did not write"):
         outputs.prepare(out)
     assert outputs.own_files(out) == []
@@ -153,7 +155,7 @@ def test_a_manifest_of_the_wrong_shape_is_not_trusted(content, tmp_path):
 def test_a_symlinked_manifest_is_not_trusted(area):
     area, out = area
     (area / "fake.json").write_text(json.dumps({"files": ["../victim.txt"]}))
-    os.symlink(area / "fake.json", out / outputs.MANIFEST)
+    os.symlink(area / "fake.json", out / output_manifest.MANIFEST)
     with pytest.raises(InputError, match="symlink"):
         outputs.prepare(out)
     assert outputs.own_files(out) == []
@@ -214,17 +216,18 @@ def test_out_through_a_proc_symlink_to_a_real_folder_is_fine(tmp_path, monkeypat
 
 def test_an_explicit_relative_report_path_is_relative_to_the_cwd(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert outputs.report_path("r/report.md", "analysis/x.md") == tmp_path / "r" / "report.md"
-    assert outputs.report_path(str(tmp_path / "a.md"), "analysis/x.md") == tmp_path / "a.md"
+    assert outputs_files.report_path("r/report.md", "analysis/x.md") == tmp_path / "r" / "report.md"
+    assert outputs_files.report_path(str(tmp_path / "a.md"), "analysis/x.md") == tmp_path / "a.md"
     # the default stays the report of record of the checkout
-    assert outputs.checkout_root() == ROOT
-    assert outputs.report_path(None, "analysis/x.md") == ROOT / "analysis" / "x.md"
+    assert outputs_files.checkout_root() == ROOT
+    assert outputs_files.report_path(None, "analysis/x.md") == ROOT / "analysis" / "x.md"
 
 
 def test_reproduce_out_relative_to_the_cwd(tmp_path, monkeypatch, capsys):
     """`se3drake reproduce --out rel/r.md` from another folder writes there (the heavy
     chapters stubbed), with figure links relative to the report."""
-    from se3drake import reproduction
+    from se3drake.reports import reproduction
+    from se3drake.reports import reproduction_common
     seen = []
 
     def chapter(ret):
@@ -240,10 +243,10 @@ def test_reproduce_out_relative_to_the_cwd(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["reproduce", "--out", "rel/r.md"]) == 0
     report = tmp_path / "rel" / "r.md"
-    assert outputs.REPORT_MARKER in report.read_text()
+    assert outputs_files.REPORT_MARKER in report.read_text()
     assert not (ROOT / "rel").exists()
     assert all(d.parent == tmp_path / "rel" / "figures" for d in seen) and len(seen) == 4
-    assert reproduction._figures_link(seen[0]) == Path("figures") / seen[0].name
+    assert reproduction_common._figures_link(seen[0]) == Path("figures") / seen[0].name
     # a user's file at the relative path is refused, before any chapter runs
     seen.clear()
     (tmp_path / "mine.md").write_text("# mine\n")
@@ -253,9 +256,9 @@ def test_reproduce_out_relative_to_the_cwd(tmp_path, monkeypatch, capsys):
 
 
 def test_benchmark_out_relative_to_the_cwd(tmp_path, monkeypatch):
-    from se3drake import benchmark_report
+    from se3drake.cli import app          # the CLI's own name for the benchmark's main
     got = []
-    monkeypatch.setattr(benchmark_report, "main",
+    monkeypatch.setattr(app, "benchmark",
                         lambda out, quick=False, force=False: got.append(Path(out)) or 0)
     monkeypatch.chdir(tmp_path)
     assert main(["benchmark", "--out", "b.md", "--quick"]) == 0

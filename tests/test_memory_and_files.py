@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from se3drake.cli import main
-from se3drake.errors import EXIT_BUDGET, EXIT_INPUT
+from se3drake.cli.app import main
+from se3drake.core.errors import EXIT_BUDGET, EXIT_INPUT
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG5_2 = ROOT / "diagrams/thesis/fig5_2_rotation_upside_down.yaml"
@@ -101,9 +101,9 @@ def test_a_malformed_ceiling_is_an_input_error(tmp_path, capsys, monkeypatch):
 
 
 def test_the_default_budget_leaves_an_ordinary_run_alone():
-    from se3drake.limits import limit
-    from se3drake.scenario import load_scenario
-    from se3drake.simulate import run
+    from se3drake.core.limits import limit
+    from se3drake.scenarios.tracking import load_scenario
+    from se3drake.run.simulate import run
     assert limit("MAX_LOG_MEMORY") == 128 * 2 ** 20
     res = run(load_scenario(FIG5_2), duration=0.3, backend="diagram", partial=True,
               progress=False)
@@ -112,16 +112,18 @@ def test_the_default_budget_leaves_an_ordinary_run_alone():
 
 def test_formations_and_path_following_share_the_budget(monkeypatch):
     monkeypatch.setenv("SE3DRAKE_MAX_LOG_MEMORY", "20000")
-    from se3drake import formation_scenario as fs
+    from se3drake.scenarios import formation as fs
+    from se3drake.run import formation_run
     sc = fs.load_formation(ROOT / "diagrams/formation/square_consensus.yaml")
     graph, law = fs.validate_formation(sc, duration=5.0)
-    res = fs.run_formation(sc, duration=5.0, backend="diagram", progress=False,
+    res = formation_run.run_formation(sc, duration=5.0, backend="diagram", progress=False,
                            graph=graph, law=law)
     assert res.status == "stopped" and res.budget
     assert "log-memory budget" in res.status_reason and len(res.t) >= 2
     assert res.t[-1] < 5.0
 
-    from se3drake.path_scenario import load_path_scenario, run_path_scenario
+    from se3drake.scenarios.path import load_path_scenario
+    from se3drake.run.path_run import run_path_scenario
     monkeypatch.setenv("SE3DRAKE_MAX_LOG_MEMORY", "3000")     # it logs every 0.05 s
     ps = load_path_scenario(ROOT / "diagrams/thesis/fig3_4_path_circle_alpha3.yaml")
     pres = run_path_scenario(ps, duration=5.0, backend="diagram", partial=True,
@@ -133,37 +135,39 @@ def test_formations_and_path_following_share_the_budget(monkeypatch):
 # -- 2. progress on the long phases before the run -------------------------------------------
 
 def test_building_a_formation_shows_progress_when_asked(capsys):
-    from se3drake import formation_scenario as fs
+    from se3drake.scenarios import formation as fs
+    from se3drake.run import formation_run
     sc = fs.load_formation(ROOT / "diagrams/formation/square_consensus.yaml")
     graph, law = fs.validate_formation(sc)
-    fs.FormationRunner(sc, graph, law, backend="diagram", progress=True)
+    formation_run.FormationRunner(sc, graph, law, backend="diagram", progress=True)
     err = capsys.readouterr().err
     assert "building formation: vehicle 1/4" in err and "4/4 built" in err
-    fs.FormationRunner(sc, graph, law, backend="diagram", progress=False)
-    fs.FormationRunner(sc, graph, law, backend="diagram")       # quick: nothing shown
+    formation_run.FormationRunner(sc, graph, law, backend="diagram", progress=False)
+    formation_run.FormationRunner(sc, graph, law, backend="diagram")       # quick: nothing shown
     assert capsys.readouterr().err == ""
 
 
 def test_formation_progress_is_throttled_after_the_threshold(monkeypatch):
     import io
-    from se3drake import watch
-    from se3drake import formation_scenario as fs
+    from se3drake.core import progress as watch
+    from se3drake.run import formation_run
+    from se3drake.scenarios import formation as fs
     sc = fs.load_formation(ROOT / "diagrams/formation/square_consensus.yaml")
     graph, law = fs.validate_formation(sc)
     monkeypatch.setattr(watch, "PROGRESS_AFTER_S", 0.0)
     monkeypatch.setattr(watch, "PHASE_EVERY_S", 0.0)
     stream = io.StringIO()
-    fs.make_builder(sc, graph, law, progress=None, stream=stream)()
+    formation_run.make_builder(sc, graph, law, progress=None, stream=stream)()
     lines = stream.getvalue().splitlines()
     assert [ln for ln in lines if "vehicle 3/4 (wiring)" in ln], lines
     monkeypatch.setattr(watch, "PHASE_EVERY_S", 1e9)      # at most one line per interval
     stream = io.StringIO()
-    fs.make_builder(sc, graph, law, progress=None, stream=stream)()
+    formation_run.make_builder(sc, graph, law, progress=None, stream=stream)()
     assert len(stream.getvalue().splitlines()) == 2        # the first line and the last
 
 
 def test_a_long_c_compilation_shows_progress(tmp_path, monkeypatch, capsys):
-    from se3drake import compiled
+    from se3drake.run import compiled_build as compiled
     cc = compiled.c_compiler()
     if cc is None:
         pytest.skip("no C compiler")
@@ -241,8 +245,8 @@ def test_a_special_or_huge_vehicle_file_is_refused(kind, tmp_path, capsys, no_ha
 
 def test_the_size_is_capped_by_a_bounded_read_not_by_stat(monkeypatch):
     """/proc files say size 0; the read itself stops past the ceiling."""
-    from se3drake.errors import InputError
-    from se3drake.validation import read_file_bytes
+    from se3drake.core.errors import InputError
+    from se3drake.scenarios.validation import read_file_bytes
     proc = Path("/proc/self/status")
     if not proc.exists() or proc.stat().st_size != 0:
         pytest.skip("no /proc")

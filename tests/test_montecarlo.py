@@ -1,4 +1,4 @@
-"""Monte Carlo of almost-global stability (se3drake.montecarlo) and the short-way law.
+"""Monte Carlo of almost-global stability (se3drake.studies.montecarlo) and the short-way law.
 
 * the SO(3) sampler is Haar-uniform: the rotation angle follows (1 - cos th)/pi
   (Kolmogorov-Smirnov distance, fixed seed; a non-uniform sampler fails the same check),
@@ -18,11 +18,16 @@ import numpy as np
 import pytest
 
 from se3drake import QuaternionPD
-from se3drake import geometry as g
-from se3drake import montecarlo as mc
-from se3drake.cli import main as cli_main
-from se3drake.scenario import load_scenario
-from se3drake.simulate import initial_state, make_plant, run, summarize
+from se3drake.core import geometry as g
+from se3drake.studies import montecarlo as mc
+from se3drake.studies import montecarlo_sampling
+from se3drake.reports import montecarlo_report
+from se3drake.studies import montecarlo_comparisons
+from se3drake.studies import montecarlo_runner
+from se3drake.cli.app import main as cli_main
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.run.simulate import initial_state, make_plant, run
+from se3drake.run.summary import summarize
 
 ROOT = Path(__file__).resolve().parent.parent
 ROTATION = ROOT / "diagrams/thesis/fig5_2_rotation_upside_down.yaml"
@@ -39,7 +44,7 @@ def test_short_way_torque_is_sign_eta_times_wen():
     r = np.random.default_rng(5)
     J = np.diag([1.0, 2.0, 3.0])
     for _ in range(100):
-        Q = mc.uniform_quaternion(r)
+        Q = montecarlo_sampling.uniform_quaternion(r)
         W = r.normal(size=3)
         expected = wen.torque(Q, W) if Q[0] >= 0 else wen.torque(-Q, W)
         np.testing.assert_allclose(sw.torque(Q, W), expected, atol=1e-12)
@@ -67,7 +72,7 @@ def _ks_angle(Q):
 
 def test_so3_sampler_is_haar_uniform():
     n = 4000
-    Q = mc.uniform_quaternions(np.random.default_rng(2024), n)
+    Q = montecarlo_sampling.uniform_quaternions(np.random.default_rng(2024), n)
     np.testing.assert_allclose(np.linalg.norm(Q, axis=1), 1.0, atol=1e-12)
     crit = 1.63 / np.sqrt(n)                     # KS critical value, 1 % level
     assert _ks_angle(Q) < crit
@@ -87,9 +92,9 @@ def test_so3_sampler_is_haar_uniform():
 def test_initial_conditions_boxes_and_prefix():
     sc = load_scenario(QUATERNION)
     sc.target_position = [1.0, -2.0, 3.0]
-    big = mc.draw_initial_conditions(sc, 300, 11, position_range=2.0, velocity_range=1.0,
+    big = montecarlo_sampling.draw_initial_conditions(sc, 300, 11, position_range=2.0, velocity_range=1.0,
                                      rate_range=0.5)
-    small = mc.draw_initial_conditions(sc, 6, 11, position_range=2.0, velocity_range=1.0,
+    small = montecarlo_sampling.draw_initial_conditions(sc, 6, 11, position_range=2.0, velocity_range=1.0,
                                        rate_range=0.5)
     assert small == big[:6]                    # sample k does not depend on the count
     x = np.array([ic["position"] for ic in big])
@@ -135,8 +140,8 @@ def test_results_do_not_depend_on_workers():
                 "rss_mb_first", "rss_mb_last", "rss_mb_max"):
         assert key in a
     # a run in a fresh, separately built runner gives the same numbers (no history)
-    ic = mc.draw_initial_conditions(sc, 6, 3)[4]
-    fresh = mc.SampleRunner(load_scenario(QUATERNION), 1.5).simulate(ic)
+    ic = montecarlo_sampling.draw_initial_conditions(sc, 6, 3)[4]
+    fresh = montecarlo_runner.SampleRunner(load_scenario(QUATERNION), 1.5).simulate(ic)
     for k in KEYS:
         assert fresh[k] == a["results"][4][k]
 
@@ -146,9 +151,9 @@ def test_failures_are_recorded_and_replayable(tmp_path):
     res = mc.run_montecarlo(sc, 4, seed=8, workers=1, duration=0.4, progress=False)
     assert res["converged"] == 0 and res["converged_fraction"] == 0.0
     assert len(res["failures"]) == 4
-    ics = mc.draw_initial_conditions(sc, 4, 8)
+    ics = montecarlo_sampling.draw_initial_conditions(sc, 4, 8)
     assert any(ic["quaternion"][0] < 0 for ic in ics)     # a negative sign to preserve
-    paths = mc.write_report(res, tmp_path, sc)
+    paths = montecarlo_report.write_report(res, tmp_path, sc)
     data = json.loads((tmp_path / "montecarlo.json").read_text())
     assert data["samples"] == 4 and len(data["failures"]) == 4
     assert (tmp_path / "montecarlo.md").exists() and (tmp_path / "histograms.png").exists()
@@ -196,7 +201,7 @@ def test_memory_stays_flat_with_one_diagram():
 
 
 def test_unwinding_wen_against_short_way():
-    u = mc.unwinding_comparison(load_scenario(QUATERNION), perturbation_rad=0.2, duration=4.0)
+    u = montecarlo_comparisons.unwinding_comparison(load_scenario(QUATERNION), perturbation_rad=0.2, duration=4.0)
     assert u["initial_eta"] == pytest.approx(-np.cos(0.1))
     wen, sw = u["laws"]["wen"], u["laws"]["short_way"]
     assert wen["angle_travelled_rad"] > 5.0          # almost 2 pi - 0.2

@@ -27,12 +27,13 @@ from pathlib import Path
 
 import pytest
 
-from se3drake import montecarlo as mc
-from se3drake.cli import main as cli_main
-from se3drake.montecarlo_command import settle_workers
-from se3drake.montecarlo_report import write_report
-from se3drake.outputs import MANIFEST
-from se3drake.scenario import load_scenario
+from se3drake.studies import montecarlo as mc
+from se3drake.studies import montecarlo_sampling
+from se3drake.cli.app import main as cli_main
+from se3drake.cli.montecarlo_command import settle_workers
+from se3drake.reports.montecarlo_report import write_report
+from se3drake.core.output_manifest import MANIFEST
+from se3drake.scenarios.tracking import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ROOT / "diagrams/montecarlo/quaternion_short_way.yaml"
@@ -230,9 +231,9 @@ def test_workers_are_capped(tmp_path, capsys, monkeypatch):
 def test_lazy_draw_is_the_eager_draw():
     sc = load_scenario(QUATERNION)
     sc.target_position = [1.0, -2.0, 3.0]
-    eager = mc.draw_initial_conditions(sc, 2500, 17, position_range=1.5, velocity_range=0.5,
+    eager = montecarlo_sampling.draw_initial_conditions(sc, 2500, 17, position_range=1.5, velocity_range=0.5,
                                        rate_range=2.0)
-    blocks = mc.iter_initial_conditions(sc, 2500, 17, position_range=1.5, velocity_range=0.5,
+    blocks = montecarlo_sampling.iter_initial_conditions(sc, 2500, 17, position_range=1.5, velocity_range=0.5,
                                         rate_range=2.0, chunk=1000)
     first = next(blocks)                      # one block drawn, not 2500 samples
     assert len(first) == 1000
@@ -240,12 +241,12 @@ def test_lazy_draw_is_the_eager_draw():
     assert [len(b) for b in rest] == [1000, 500]
     assert first + rest[0] + rest[1] == eager                  # the same stream, exactly
     # the chunk default is the SAMPLE_CHUNK ceiling
-    assert [len(b) for b in mc.iter_initial_conditions(sc, 1001, 17)] == [1000, 1]
+    assert [len(b) for b in montecarlo_sampling.iter_initial_conditions(sc, 1001, 17)] == [1000, 1]
     # the tasks take their samples block by block, as they are needed
     drawn = []
 
     def logged():
-        for i, b in enumerate(mc.iter_initial_conditions(sc, 25, 3, chunk=10)):
+        for i, b in enumerate(montecarlo_sampling.iter_initial_conditions(sc, 25, 3, chunk=10)):
             drawn.append(i)
             yield b
     tasks = mc._tasks(logged(), 4)
@@ -259,7 +260,7 @@ def test_the_report_of_record_stays_reproducible():
     again by the lazy draw."""
     data = json.loads(RECORD.read_text())
     sc = load_scenario(QUATERNION)
-    lazy = [ic for b in mc.iter_initial_conditions(
+    lazy = [ic for b in montecarlo_sampling.iter_initial_conditions(
         sc, data["samples"], data["seed"], data["position_range_m"],
         data["velocity_range_mps"], data["rate_range_radps"], chunk=64) for ic in b]
     assert data["failures"]

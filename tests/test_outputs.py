@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake import outputs
-from se3drake.cli import main
-from se3drake.errors import InputError
+from se3drake.core import outputs
+from se3drake.core import output_manifest
+from se3drake.cli.app import main
+from se3drake.core.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,7 +67,7 @@ def test_a_rerun_replaces_only_the_tools_files_and_drops_its_stale_ones(tmp_path
     assert "summary.json" in first and any(f.endswith(".png") for f in first)
     # The second run writes no plots: the first run's plots must not stay beside it.
     assert main(["simulate", "--duration", "0.5", "--out", str(out), "--no-plots"]) == 0
-    assert _listing(out) == [outputs.MANIFEST, "summary.json", "trajectory.csv"]
+    assert _listing(out) == [output_manifest.MANIFEST, "summary.json", "trajectory.csv"]
     assert _check_consistent(out) == "complete"
 
 
@@ -86,8 +87,9 @@ def test_an_interrupted_commit_leaves_no_summary_beside_new_files(tmp_path, monk
 
     monkeypatch.setattr(outputs.os, "replace", failing_replace)
     with pytest.raises(KeyboardInterrupt):
-        from se3drake.scenario import load_scenario
-        from se3drake.simulate import run, write_outputs
+        from se3drake.scenarios.tracking import load_scenario
+        from se3drake.run.simulate import run
+        from se3drake.reports.run_outputs import write_outputs
         write_outputs(run(load_scenario(None), duration=0.5), out, plots=False)
     monkeypatch.setattr(outputs.os, "replace", real)
     assert _check_consistent(out) == "no summary"
@@ -147,7 +149,7 @@ def test_json_is_strict():
 
 def test_out_is_checked_before_the_run(tmp_path, monkeypatch):
     """A folder that cannot be written is an error in the first second, not after the run."""
-    from se3drake import simulate
+    from se3drake.run import simulate
     ran = []
     monkeypatch.setattr(simulate, "run", lambda *a, **k: ran.append(1))
     f = tmp_path / "a_file"

@@ -7,14 +7,16 @@ import pytest
 from pydrake import symbolic as sym
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-from se3drake._system import SingularConfigurationError
-from se3drake.path_following import (ManifoldMap, PathFollowingLaw, build_path_following_loop,
-                                     gains_from_poles, set_loop_state)
-from se3drake.path_scenario import (bound_warning, load_path_scenario, run_path_scenario,
-                                    write_path_outputs, CSV_COLUMNS)
-from se3drake.paths import (PathSpec, acceleration_bound, constant, ellipse, horizontal_circle,
-                            tilted_circle)
-from se3drake.vehicle_plant import VehiclePlant, vehicle_derivatives
+from se3drake.core._system import SingularConfigurationError
+from se3drake.blocks.path_following.law import ManifoldMap, PathFollowingLaw
+from se3drake.loops.path_following_loop import build_path_following_loop, set_loop_state
+from se3drake.blocks.path_following.taylor import gains_from_poles
+from se3drake.scenarios.path import bound_warning, load_path_scenario
+from se3drake.run.path_run import run_path_scenario, CSV_COLUMNS
+from se3drake.reports.run_outputs import write_path_outputs
+from se3drake.blocks.path_following.paths import (PathSpec, acceleration_bound, constant, ellipse,
+                                                  horizontal_circle, tilted_circle)
+from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant, vehicle_derivatives
 
 M, G = 2.0, 9.81
 J = np.diag([1.2416, 1.3, 1.1])      # not isotropic, to exercise the J entries
@@ -79,7 +81,7 @@ def test_h1_chain_matches_pydrake_symbolic_lie_derivatives():
     law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
     cv = sym.MakeVectorContinuousVariable(14, "c")
     c = np.array([sym.Expression(v) for v in cv])
-    from se3drake.geometry import cross, euler_rate_matrix_inverse, euler_to_rotation
+    from se3drake.core.geometry import cross, euler_rate_matrix_inverse, euler_to_rotation
     R = euler_to_rotation(c[6:9])
     W = c[9:12]
     Ji = np.linalg.inv(J)
@@ -264,7 +266,7 @@ def test_scenarios_load_warn_and_run(tmp_path):
 
 
 def test_cli_dispatches_path_scenarios_and_warns(tmp_path, capsys):
-    from se3drake.cli import main
+    from se3drake.cli.app import main
     rc = main(["simulate", "diagrams/thesis/fig3_5_path_circle_alpha15.yaml", "--out",
                str(tmp_path), "--duration", "0.5", "--no-plots"])
     err = capsys.readouterr().err
@@ -278,7 +280,7 @@ def test_cli_dispatches_path_scenarios_and_warns(tmp_path, capsys):
 
 def test_taylor_arithmetic_is_exact_on_known_series():
     from math import factorial
-    from se3drake.path_following import Taylor
+    from se3drake.blocks.path_following.taylor import Taylor
     t = Taylor([0.3, 1.0, 0.0, 0.0, 0.0])            # t -> 0.3 + t
     e = np.exp(t)
     assert np.allclose(e.c, [np.exp(0.3) / factorial(k) for k in range(5)])
@@ -318,7 +320,7 @@ def _expression_path():
 def test_taylor_elementary_functions_are_exact():
     """Each Taylor function of u(t) against pydrake.symbolic's k-th derivatives at t = 0."""
     from math import factorial
-    from se3drake.path_following import Taylor
+    from se3drake.blocks.path_following.taylor import Taylor
     tv = sym.Variable("t")
     cu = [0.3, 0.7, -0.4, 0.1, 0.05]
     u_s = sum(c * tv ** k for k, c in enumerate(cu))
@@ -353,7 +355,7 @@ def test_taylor_elementary_functions_are_exact():
 
 def test_generic_linear_solvers():
     from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
-    from se3drake.path_following import solve_cramer, solve_generic
+    from se3drake.blocks.path_following.taylor import solve_cramer, solve_generic
     rng = np.random.default_rng(7)
     A = rng.standard_normal((4, 4))
     A[0, 0] = 0.0          # needs a row exchange
@@ -376,7 +378,7 @@ def test_generic_linear_solvers():
 @pytest.mark.parametrize("which", ["circle", "expression_profiles"])
 def test_controller_autodiff_matches_float_and_finite_differences(which):
     from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
-    from se3drake.path_following import PathFollowingController
+    from se3drake.blocks.path_following.controller import PathFollowingController
     path = horizontal_circle(speed=3.0) if which == "circle" else _expression_path()
     law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
     ctrl = PathFollowingController(law)
@@ -460,7 +462,7 @@ def test_linearize_closed_loop_off_equilibrium_matches_finite_differences():
 
 def test_autodiff_controller_stops_at_singularities():
     from pydrake.autodiffutils import InitializeAutoDiff
-    from se3drake.path_following import PathFollowingController
+    from se3drake.blocks.path_following.controller import PathFollowingController
     path = horizontal_circle(speed=3.0)
     law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
     ad = PathFollowingController(law).ToAutoDiffXd()
@@ -476,7 +478,7 @@ def test_autodiff_controller_stops_at_singularities():
 
 
 def test_controller_to_symbolic_evaluates_to_the_float_outputs():
-    from se3drake.path_following import PathFollowingController
+    from se3drake.blocks.path_following.controller import PathFollowingController
     path = _expression_path()
     law = PathFollowingLaw(path, mass=M, inertia=J, gravity=G)
     ctrl = PathFollowingController(law)
@@ -497,7 +499,7 @@ def test_controller_to_symbolic_evaluates_to_the_float_outputs():
 # YAML speed / yaw profiles as expressions
 # --------------------------------------------------------------------------
 def test_yaml_expression_profiles_give_the_python_callables_control(tmp_path):
-    from se3drake.path_scenario import make_law
+    from se3drake.scenarios.path import make_law
     text = (Path("diagrams/thesis/fig3_4_path_circle_alpha3.yaml").read_text()
             .replace("  speed: 3.0\n  yaw: 0.0\n",
                      '  alpha_expr: "3 + 0.5*sin(atan2(x2, x1))"\n'
@@ -536,7 +538,7 @@ def test_yaml_expression_profiles_give_the_python_callables_control(tmp_path):
 
 
 def test_yaml_expression_profiles_reject_unsafe_or_unknown_tokens(tmp_path):
-    from se3drake.paths import ProfileExpressionError, expression_profile
+    from se3drake.blocks.path_following.paths import ProfileExpressionError, expression_profile
     base = Path("diagrams/thesis/fig3_4_path_circle_alpha3.yaml").read_text()
     cases = {"__import__('os')": "__import__", "x1.real": "x1.real", "x4 + 1": "x4",
              "x1 ^ 2": "\\^", "open('f')": "open", "'3'": "constant '3'", "x1 % 2": "%"}

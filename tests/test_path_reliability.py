@@ -15,11 +15,12 @@ from pathlib import Path
 
 import pytest
 
-from se3drake.cli import main
-from se3drake.errors import EXIT_BUDGET, EXIT_DIVERGED, EXIT_INPUT, EXIT_INTERRUPTED, \
-    EXIT_STOPPED, InputError
-from se3drake.path_scenario import (CSV_COLUMNS, PathScenarioError, dump_path_scenario,
-                                    load_path_scenario, validate_path_scenario)
+from se3drake.cli.app import main
+from se3drake.core.errors import (EXIT_BUDGET, EXIT_DIVERGED, EXIT_INPUT, EXIT_INTERRUPTED,
+                                  EXIT_STOPPED, InputError)
+from se3drake.run.path_run import CSV_COLUMNS
+from se3drake.scenarios.path import (PathScenarioError, dump_path_scenario, load_path_scenario,
+                                     validate_path_scenario)
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE_FILE = ROOT / "diagrams" / "thesis" / "fig3_4_path_circle_alpha3.yaml"
@@ -163,7 +164,7 @@ def test_speed_expression_dividing_by_zero_stops_the_run(tmp_path, capsys, backe
 
 
 def _raise_after(monkeypatch, t_stop, exc):
-    from se3drake.path_following import PathFollowingLaw
+    from se3drake.blocks.path_following.law import PathFollowingLaw
     control = PathFollowingLaw.control
 
     def failing(self, chi, t=None):

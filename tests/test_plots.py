@@ -1,11 +1,12 @@
-"""Figures of se3drake.plots: files exist, are PNGs of the right size, are not blank."""
+"""Figures of se3drake.reports.plots: files exist, are PNGs of the right size, are not blank."""
 
 import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from se3drake import plots
-from se3drake.geometry import so3_exp
+from se3drake.reports import plots
+from se3drake.run import summary
+from se3drake.core.geometry import so3_exp
 
 WIDTH, HEIGHT = (int(round(s * plots.DPI)) for s in plots.FIGSIZE)
 TARGET = np.array([1.0, -0.5, -2.0])
@@ -44,7 +45,7 @@ def assert_png(path):
 def test_synthetic_run_is_what_it_claims():
     t, x, v, R, u = synthetic_run()
     np.testing.assert_allclose(x[0], 0.0, atol=1e-12)
-    assert np.linalg.norm(x[-1] - TARGET) < plots.SETTLING_BAND
+    assert np.linalg.norm(x[-1] - TARGET) < summary.SETTLING_BAND
     for Rk in R[::37]:
         np.testing.assert_allclose(Rk.T @ Rk, np.eye(3), atol=1e-12)
     assert plots.tilt_angle(R[0]) > 1.0 and plots.tilt_angle(R[-1]) < 0.05
@@ -97,11 +98,11 @@ def test_tilt_angle_and_settling_time():
     t = np.linspace(0.0, 10.0, 1001)
     err = np.exp(-t)
     # exp(-t) < 0.05 for t > ln 20 ~ 2.996
-    assert plots.settling_time(t, err) == pytest.approx(np.log(20.0), abs=0.011)
-    assert plots.settling_time(t, np.ones_like(t)) is None
+    assert summary.settling_time(t, err) == pytest.approx(np.log(20.0), abs=0.011)
+    assert summary.settling_time(t, np.ones_like(t)) is None
     bump = err.copy()
     bump[600] = 0.1                                     # leaves the band at t = 6
-    assert plots.settling_time(t, bump) == pytest.approx(6.01)
+    assert summary.settling_time(t, bump) == pytest.approx(6.01)
 
 
 def test_plots_leave_pyplot_and_the_backend_alone(tmp_path):
@@ -111,7 +112,7 @@ def test_plots_leave_pyplot_and_the_backend_alone(tmp_path):
     code = (
         "import sys, numpy as np, matplotlib\n"
         "matplotlib.rcParams['backend'] = 'svg'\n"
-        "from se3drake import plots\n"
+        "from se3drake.reports import plots\n"
         "t = np.linspace(0, 1, 20); x = np.zeros((20, 3)); R = np.tile(np.eye(3), (20, 1, 1))\n"
         f"plots.plot_position_run({str(tmp_path)!r}, t, x, x, R, np.zeros((20, 4)), [0, 0, 0])\n"
         "assert 'matplotlib.pyplot' not in sys.modules\n"

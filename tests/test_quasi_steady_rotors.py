@@ -2,7 +2,7 @@
 
 The rotor speeds are replaced by the steady state of the full model's rotor law
 ``J_rz dOmega/dt = tau - b Omega^2`` for the applied motor torque, Omega = sqrt(tau/b)
-(se3drake/coaxial_helicopter.py).  Checked here: the option is validated and off by
+(se3drake/blocks/vehicle/coaxial_helicopter.py).  Checked here: the option is validated and off by
 default; the quasi-steady wrench is the full model's at a rotor equilibrium; the
 protocol (the speeds reported, not integrated; the allocation reads no state, so the
 loop has no algebraic loop); scalar conversion; and the Chapter 6 run against the
@@ -18,10 +18,10 @@ from pydrake.symbolic import Evaluate, Expression, MakeVectorVariable
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from se3drake.actuator import Actuator, Allocation, VehicleSignals
-from se3drake.coaxial_helicopter import ROTOR_MODELS, CoaxialHelicopter
-from se3drake.geometry import STANDARD_GRAVITY, so3_exp
-from se3drake.scenario import load_scenario
+from se3drake.blocks.vehicle.actuator import Actuator, Allocation, VehicleSignals
+from se3drake.blocks.vehicle.coaxial_helicopter import ROTOR_MODELS, CoaxialHelicopter
+from se3drake.core.geometry import STANDARD_GRAVITY, so3_exp
+from se3drake.scenarios.tracking import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 FULL = ROOT / "diagrams" / "thesis" / "fig6_3_coaxial_hil.yaml"
@@ -62,7 +62,7 @@ def test_rotor_model_defaults_to_full_and_unknown_values_are_refused():
     with pytest.raises(ValueError, match=r"rotor_model.*'full'.*'quasi_steady'.*'steady'"):
         CoaxialHelicopter(rotor_model="steady").check()
     # as a scenario key (YAML), refused when the scenario is validated
-    from se3drake.scenario import validate
+    from se3drake.scenarios.tracking import validate
     sc = load_scenario(QUASI)
     assert sc.actuator.rotor_model == "quasi_steady"
     sc.actuator.rotor_model = "algebraic"
@@ -82,7 +82,7 @@ def test_shipped_scenarios_keep_the_full_rotors_except_the_quasi_steady_copy():
 
 
 def test_quasi_steady_file_is_the_full_file_with_quasi_steady_rotors():
-    from se3drake.scenario import dump_scenario
+    from se3drake.scenarios.tracking import dump_scenario
     a, b = load_scenario(FULL), load_scenario(QUASI)
     assert b.actuator.rotor_model == "quasi_steady"
     b.actuator.rotor_model = "full"
@@ -263,7 +263,7 @@ def test_quasi_steady_systems_convert_to_autodiff_and_symbolic(kw):
 
 
 def test_quasi_steady_chapter6_loop_converts_to_autodiff_with_two_states_fewer():
-    from se3drake.simulate import build, initialize_context
+    from se3drake.run.simulate import build, initialize_context
     sq, sf = load_scenario(QUASI), load_scenario(FULL)
     loop, loop_f = build(sq, log=False), build(sf, log=False)
     ctx = loop.diagram.CreateDefaultContext()
@@ -285,7 +285,7 @@ def test_quasi_steady_chapter6_loop_converts_to_autodiff_with_two_states_fewer()
 def chapter6_runs():
     """The first 10 s of the two shipped files, and of the quasi-steady one with the full
     file's integrator (the same scheme isolates the model's difference)."""
-    from se3drake.simulate import run
+    from se3drake.run.simulate import run
     same = load_scenario(QUASI)
     same.simulation = load_scenario(FULL).simulation
     return {"full": run(load_scenario(FULL), duration=10.0, progress=False),
@@ -319,7 +319,8 @@ def test_quasi_steady_chapter6_run_stays_close_to_the_full_one(chapter6_runs):
 
 
 def test_quasi_steady_trajectory_table_keeps_the_rotor_speed_columns(chapter6_runs):
-    from se3drake.simulate import summarize, trajectory_table
+    from se3drake.run.summary import summarize
+    from se3drake.run.tables import trajectory_table
     res = chapter6_runs["quasi_steady"]
     cols, data = trajectory_table(res)
     cols_full, _ = trajectory_table(chapter6_runs["full"])

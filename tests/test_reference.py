@@ -1,4 +1,4 @@
-"""Reference trajectories (se3drake.reference): exact jets, minimum snap, validation."""
+"""Reference trajectories (se3drake.blocks.reference.analytic): exact jets, minimum snap, validation."""
 
 import math
 from dataclasses import dataclass, field
@@ -10,12 +10,13 @@ import pydrake.symbolic as sym
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.common.yaml import yaml_load_typed
 
-from se3drake import codegen
-from se3drake.nested_saturation import NestedSaturation
-from se3drake.reference import (REFERENCE_SIZE, Circle, FigureEight, Helix, Hover,
-                                ReferenceTrajectory, Waypoints, check_thrust_margin,
-                                initial_state)
-from se3drake.saturated_pd import SaturatedPD
+from se3drake.run import codegen
+from se3drake.blocks.control.nested_saturation import NestedSaturation
+from se3drake.blocks.reference.trajectory import (REFERENCE_SIZE, ReferenceTrajectory,
+                                                  check_thrust_margin, initial_state)
+from se3drake.blocks.reference.analytic import Circle, FigureEight, Helix, Hover
+from se3drake.blocks.reference.waypoints import Waypoints
+from se3drake.blocks.control.saturated_pd import SaturatedPD
 
 #: component k's time derivative is component NEXT[k] (position .. jerk, yaw, yaw rate)
 NEXT = {k: k + 3 for k in range(12)}

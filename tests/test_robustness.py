@@ -18,12 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake import montecarlo as mc
-from se3drake import robustness as rb
-from se3drake import robustness_command
-from se3drake.cli import _common
-from se3drake.errors import EXIT_INTERRUPTED, EXIT_OK, InputError
-from se3drake.scenario import dump_scenario, load_scenario
+from se3drake.studies import montecarlo as mc
+from se3drake.studies import workers
+from se3drake.studies import robustness as rb
+from se3drake.scenarios import robustness
+from se3drake.scenarios import tracking
+from se3drake.studies import robustness_sweep
+from se3drake.studies import robustness_predictions
+from se3drake.cli import robustness_command
+from se3drake.cli.app import _common
+from se3drake.core.errors import EXIT_INTERRUPTED, EXIT_OK, InputError
+from se3drake.scenarios.tracking import dump_scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 ROTATION = ROOT / "diagrams/thesis/fig5_2_rotation_upside_down.yaml"
@@ -61,7 +66,7 @@ def _args(*argv):
 # The spec
 # --------------------------------------------------------------------------
 def test_spec_parses_strips_and_validates(tmp_path):
-    sc, spec = rb.load_robustness(_file(tmp_path))
+    sc, spec = tracking.load_robustness(_file(tmp_path))
     assert spec.mass_scale == [0.9, 1.1] and spec.wind_speed == [0.0, 4.0]
     assert spec.inertia_scale is None and spec.tolerance_m == 0.5
     assert spec.varied() == {"mass_scale": [0.9, 1.1], "wind_speed": [0.0, 4.0],
@@ -71,10 +76,10 @@ def test_spec_parses_strips_and_validates(tmp_path):
     # the key in the middle of the file, before other keys, is cut out too
     text = ROTATION.read_text().replace("target_position:", SPEC.strip() + "\ntarget_position:")
     (tmp_path / "mid.yaml").write_text(text)
-    sc2, spec2 = rb.load_robustness(tmp_path / "mid.yaml")
+    sc2, spec2 = tracking.load_robustness(tmp_path / "mid.yaml")
     assert dump_scenario(sc2) == dump_scenario(sc) and spec2.mass_scale == [0.9, 1.1]
     # a file without the key: the plain scenario and nothing varied
-    sc3, spec3 = rb.load_robustness(ROTATION)
+    sc3, spec3 = tracking.load_robustness(ROTATION)
     assert spec3.varied() == {} and dump_scenario(sc3) == dump_scenario(sc)
     spec.check(sc, 20.0)
 
@@ -93,16 +98,16 @@ def test_spec_parses_strips_and_validates(tmp_path):
     ]
     for body, field in bad:
         with pytest.raises(InputError) as e:
-            rb.load_robustness(_file(tmp_path, "robustness:\n" + body, name="bad.yaml"))
+            tracking.load_robustness(_file(tmp_path, "robustness:\n" + body, name="bad.yaml"))
         msg = str(e.value)
         assert field in msg and "\n" not in msg and "bad.yaml" in msg, (body, msg)
     # against the scenario: a gyro bias needs an estimator
-    sc4, spec4 = rb.load_robustness(_file(tmp_path, "robustness:\n  gyro_bias: [0, 0.01]\n",
+    sc4, spec4 = tracking.load_robustness(_file(tmp_path, "robustness:\n  gyro_bias: [0, 0.01]\n",
                                           name="gyro.yaml"))
     with pytest.raises(InputError, match="robustness.gyro_bias needs an estimator"):
         spec4.check(sc4, 20.0)
     # the command line's overrides
-    s = rb.with_overrides(spec, ["mass_scale=0.8,1.2", "wind_speed=off", "inertia_scale=1.1"],
+    s = robustness.with_overrides(spec, ["mass_scale=0.8,1.2", "wind_speed=off", "inertia_scale=1.1"],
                           tolerance=0.25)
     assert s.mass_scale == [0.8, 1.2] and s.wind_speed is None
     assert s.inertia_scale == [1.1, 1.1] and s.tolerance_m == 0.25
@@ -111,7 +116,7 @@ def test_spec_parses_strips_and_validates(tmp_path):
                        ("mass_scale=1.2,0.8", "lo <= hi"), ("mass_scale=a,b", "numbers"),
                        ("wind_speed=1,2,3", "two numbers")):
         with pytest.raises(InputError, match=word):
-            rb.parse_vary([item])
+            robustness.parse_vary([item])
 
 
 def test_bad_options_are_input_errors_before_anything_runs(tmp_path):
@@ -132,9 +137,9 @@ def test_bad_options_are_input_errors_before_anything_runs(tmp_path):
 # A sample's scenario
 # --------------------------------------------------------------------------
 def test_mass_scale_perturbs_the_plant_not_the_controller():
-    from se3drake.simulate import build
+    from se3drake.run.simulate import build
     sc = load_scenario(ROTATION)
-    spec = rb.RobustnessSpec(mass_scale=[0.8, 1.2], inertia_scale=[0.8, 1.2],
+    spec = robustness.RobustnessSpec(mass_scale=[0.8, 1.2], inertia_scale=[0.8, 1.2],
                              wind_speed=[0.0, 5.0])
     setup = rb.RobustnessSetup(spec, sc, 20.0)
     s2 = setup.scenario(sc, {"parameters": {"mass_scale": 1.2, "inertia_scale": 0.9,
@@ -146,19 +151,19 @@ def test_mass_scale_perturbs_the_plant_not_the_controller():
     np.testing.assert_allclose(loop.plant.inertia, 0.9 * np.asarray(sc.vehicle.inertia))
     np.testing.assert_allclose(loop.tracker.inertia, np.asarray(sc.vehicle.inertia))
     assert s2.wind.velocity == [3.0, 0.0, 0.0]
-    assert s2.drag.rotor_drag == rb.DEFAULT_ROTOR_DRAG
+    assert s2.drag.rotor_drag == robustness.DEFAULT_ROTOR_DRAG
     # a sample without wind keeps the scenario's (absent) drag
     assert setup.scenario(sc, {"parameters": {"mass_scale": 1.1}}).drag is None
     # a coaxial helicopter: the actuator's masses scale with the vehicle's, and their
     # sum stays vehicle.mass (validate checks it)
     co = load_scenario(COAXIAL)
-    s3 = rb.RobustnessSetup(rb.RobustnessSpec(mass_scale=[0.9, 1.1]), co, 5.0).scenario(
+    s3 = rb.RobustnessSetup(robustness.RobustnessSpec(mass_scale=[0.9, 1.1]), co, 5.0).scenario(
         co, {"parameters": {"mass_scale": 1.1}})
     assert s3.actuator.body_mass == pytest.approx(1.1 * co.actuator.body_mass)
     assert s3.actuator.moving_mass == pytest.approx(1.1 * co.actuator.moving_mass)
     assert s3.vehicle.mass == s3.actuator.total_mass
     assert s3.controller_model.mass == pytest.approx(co.vehicle.mass)
-    from se3drake.scenario import validate
+    from se3drake.scenarios.tracking import validate
     validate(s3)
 
 
@@ -187,7 +192,7 @@ def test_small_parallel_run_writes_json_report_and_replays(tmp_path, capsys):
     shown = json.loads(capsys.readouterr().out)
     assert shown["samples"] == 4 and shown["status"] == "completed"
     # the parameters: drawn per sample, in range, the same whatever the workers
-    sc, spec = rb.load_robustness(f)
+    sc, spec = tracking.load_robustness(f)
     setup = rb.RobustnessSetup(spec, sc, 3.0)
     drawn = [ic for block in setup.draw(sc, 4, 3, 1000) for ic in block]
     for r, ic in zip(data["results"], drawn):
@@ -217,17 +222,17 @@ def test_wind_threshold_agrees_with_the_saturation_prediction():
     sc.initial.position = [0.0, 0.0, 0.0]            # start at rest at the hover point
     sc.initial.attitude = np.eye(3).tolist()
     resolution = 0.25
-    spec = rb.RobustnessSpec(wind_speed=[0.0, 6.0], tolerance_m=0.5)
-    chain = rb.SweepChain("wind", "wind_speed", 0.0, 1.0, 6.0, resolution)
-    with ProcessPoolExecutor(2, initializer=mc._ignore_sigint) as ex:
-        out = rb.sweep(sc, spec, [chain], points=3, duration=10.0, workers=2, executor=ex)
+    spec = robustness.RobustnessSpec(wind_speed=[0.0, 6.0], tolerance_m=0.5)
+    chain = robustness_sweep.SweepChain("wind", "wind_speed", 0.0, 1.0, 6.0, resolution)
+    with ProcessPoolExecutor(2, initializer=workers.ignore_sigint) as ex:
+        out = robustness_sweep.sweep(sc, spec, [chain], points=3, duration=10.0, workers=2, executor=ex)
     c = out["chains"]["wind"]
     assert c["status"] == "bracketed", c
     assert c["first_failure"] - c["converged_up_to"] <= resolution + 1e-9
     # (5.1) holds a force F per unit mass at the offset e = (M1/K1) atanh((M2/M1)
     # atanh(F/(m M2))): 0.5 m is left at F = m M2 tanh((M1/M2) tanh(K1 0.5/M1)) = d w.
     law = sc.translational
-    predicted = sc.vehicle.mass * rb.force_for_offset(law, 0.5) / rb.DEFAULT_ROTOR_DRAG[0]
+    predicted = sc.vehicle.mass * robustness_predictions.force_for_offset(law, 0.5) / robustness.DEFAULT_ROTOR_DRAG[0]
     assert predicted == pytest.approx(
         2.0 * 5.0 * math.tanh(0.4 * math.tanh(0.25)) / 0.3, rel=1e-12)
     assert abs(c["threshold"] - predicted) <= resolution, (c, predicted)
@@ -243,7 +248,7 @@ def test_wind_threshold_agrees_with_the_saturation_prediction():
 # Ctrl-C: the Monte Carlo's interrupted path
 # --------------------------------------------------------------------------
 def test_interrupt_goes_through_the_montecarlo_code(tmp_path, monkeypatch, capsys):
-    from se3drake import montecarlo_runner
+    from se3drake.studies import montecarlo_runner
     calls = {"run_montecarlo": 0, "simulate": 0}
     real_run, real_sim = mc.run_montecarlo, montecarlo_runner.SampleRunner.simulate
 

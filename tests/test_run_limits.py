@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from se3drake.cli import main
-from se3drake.errors import EXIT_BUDGET, EXIT_DIVERGED, InputError
-from se3drake.scenario import load_scenario
-from se3drake.simulate import run
+from se3drake.cli.app import main
+from se3drake.core.errors import EXIT_BUDGET, EXIT_DIVERGED, InputError
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.run.simulate import run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,7 +59,7 @@ def test_a_scenario_may_ask_to_run_on_past_divergence(tmp_path):
 
 def test_a_converging_run_reaches_its_target():
     sc = load_scenario(ROOT / "diagrams/thesis/fig5_1_rotation_upright.yaml")
-    from se3drake.simulate import summarize
+    from se3drake.run.summary import summarize
     s = summarize(run(sc, partial=True, progress=False))
     assert s["status"] == "completed" and s["reached_target"] is True
     assert s["final_position_error_m"] <= s["target_tolerance_m"]
@@ -92,7 +92,7 @@ def test_step_budget():
 
 
 def test_progress_is_shown_on_runs_longer_than_a_few_seconds(monkeypatch):
-    from se3drake import watch
+    from se3drake.run import watch
     monkeypatch.setattr(watch, "PROGRESS_AFTER_S", 0.0)
     stream = io.StringIO()
     run(load_scenario(None), duration=2.0, stream=stream)

@@ -10,7 +10,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import (ConstantVectorSource, DiscreteTimeDelay, Integrator,
                                         ZeroOrderHold)
 
-from se3drake.sample_and_hold import SampleAndHoldDelay, delay_split
+from se3drake.blocks.sample_and_hold import SampleAndHoldDelay, delay_split
 
 
 def _ramp_diagram(block):

@@ -16,7 +16,7 @@ from pydrake.symbolic import Expression, Variable
 from pydrake.systems.primitives import Linearize
 
 import se3drake as s
-from se3drake.geometry import euler_to_rotation, rotation_to_quaternion
+from se3drake.core.geometry import euler_to_rotation, rotation_to_quaternion
 
 M = 2.0
 G = 9.81

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.scenario import Scenario, ScenarioError, dump_scenario, load_scenario
-from se3drake.simulate import CSV_COLUMNS, run, summarize
+from se3drake.scenarios.tracking import Scenario, ScenarioError, dump_scenario, load_scenario
+from se3drake.run.tables import CSV_COLUMNS
+from se3drake.run.simulate import run
+from se3drake.run.summary import summarize
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The four noise-free Chapter 5 loops (Figures 5.1, 5.2, 5.5, 5.6).
@@ -141,7 +143,7 @@ def test_a_run_that_meets_a_singularity_stops_with_time_and_state(tmp_path):
     undefined.  The run must stop with a clear error (time, condition, state), never NaN.
     (A point straight above the *target* is refused at load; this start's velocity
     cancels the horizontal part of T_d, so the thrust is vertical under the point.)"""
-    from se3drake._system import SingularConfigurationError
+    from se3drake.core._system import SingularConfigurationError
     p = tmp_path / "singular.yaml"
     p.write_text("initial: {position: [0, 0, 0], velocity: [-0.49475991368027483, 0, 0], "
                  "attitude: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}\n"

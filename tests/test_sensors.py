@@ -7,11 +7,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from se3drake.disturbances import RandomWrench, add_disturbance
-from se3drake.geometry import E3, euler_to_rotation, rotation_angle, so3_exp
-from se3drake.sensors import (MAGNETIC_DIRECTION, AttitudeSensor, SensorSuite, add_sensors,
-                              add_uniform_noise, seed_random_sources, triad)
-from se3drake.vehicle_plant import VehiclePlant
+from se3drake.blocks.environment.disturbances import RandomWrench, add_disturbance
+from se3drake.core.geometry import E3, euler_to_rotation, rotation_angle, so3_exp
+from se3drake.blocks.estimation.sensors import (MAGNETIC_DIRECTION, AttitudeSensor, SensorSuite,
+                                                add_sensors, add_uniform_noise,
+                                                seed_random_sources, triad)
+from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
 
 A2 = np.asarray(MAGNETIC_DIRECTION)
 

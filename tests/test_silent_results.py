@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.cli import main
+from se3drake.cli.app import main
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIANGLE = ROOT / "diagrams/formation/triangle_leader_follower.yaml"
@@ -335,7 +335,7 @@ def test_montecarlo_ranges_past_the_ceiling_are_input_errors(files, tmp_path, ca
 def test_the_printed_summary_is_strict_json(tmp_path, capsys, monkeypatch):
     """A non-finite number in the summary prints as null (listed under null_values), as
     in summary.json, never as the non-JSON ``Infinity``."""
-    from se3drake import simulate
+    from se3drake.api import kinds as simulate        # where the verb looks it up
     real = simulate.write_outputs
 
     def with_infinity(res, out, **kw):

@@ -1,4 +1,4 @@
-"""Stability reports on the manifold: `se3drake linearize` (se3drake/stability.py)."""
+"""Stability reports on the manifold: `se3drake linearize` (se3drake/studies/stability.py)."""
 
 import json
 import subprocess
@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.geometry import so3_exp
-from se3drake.scenario import load_scenario
-from se3drake.stability import linearize_scenario, reduce_to_tangent, tangent_bases
+from se3drake.core.geometry import so3_exp
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.studies.stability import linearize_scenario, reduce_to_tangent, tangent_bases
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The four noise-free Chapter 5 loops (Figures 5.1, 5.2, 5.5, 5.6).
@@ -85,7 +85,7 @@ def test_cli_linearize_writes_the_documented_files(tmp_path):
 
 
 def _shipped():
-    from se3drake.report import linearizable_diagrams
+    from se3drake.reports.report import linearizable_diagrams
     return linearizable_diagrams()
 
 
@@ -173,7 +173,7 @@ def test_filter_error_poles_are_s2_kP_s_kI(form):
 
 
 def test_noise_is_removed_and_biased_raw_measurements_are_refused():
-    from se3drake.stability import linearizable
+    from se3drake.studies.stability import linearizable
     sc = load_scenario(ROOT / "diagrams/thesis/fig5_3_rotation_upright_disturbed.yaml")
     why = linearizable(sc)
     assert why is not None and "MeasuredState" in why and "not an equilibrium" in why
@@ -192,8 +192,8 @@ def test_noise_is_removed_and_biased_raw_measurements_are_refused():
 
 
 def test_sampled_data_loops_are_sent_to_delay_margin():
-    from se3drake.sample_and_hold import SampleAndHold
-    from se3drake.stability import linearizable
+    from se3drake.blocks.sample_and_hold import SampleAndHold
+    from se3drake.studies.stability import linearizable
     sc = load_scenario(THESIS[1])
     sc.sample_and_hold = SampleAndHold(0.005, 0.01, ["u2"])
     assert "delay-margin" in linearizable(sc)

@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake.cli import main
-from se3drake.errors import InputError
-from se3drake.scenario import load_scenario
-from se3drake.simulate import reference_positions, run, summarize
+from se3drake.cli.app import main
+from se3drake.core.errors import InputError
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.run.simulate import run
+from se3drake.scenarios.tracking import reference_positions
+from se3drake.run.summary import summarize
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACKING = sorted((ROOT / "diagrams/tracking").glob("*.yaml"))
@@ -112,7 +114,7 @@ def test_linearize_refuses_a_moving_reference_and_analyses_hover(tmp_path, capsy
                  str(tmp_path / "lin")])
     err = capsys.readouterr().err
     assert code == 2 and "no equilibrium" in err and "Traceback" not in err
-    from se3drake.stability import linearize_scenario
+    from se3drake.studies.stability import linearize_scenario
     plain = linearize_scenario(load_scenario(None))
     hover = linearize_scenario(load_scenario(
         data="reference: !Hover {position: [0.0, 0.0, 0.0]}\n"))
@@ -130,8 +132,8 @@ def test_feedforward_is_exact_along_a_tracking_run(name):
     the compiled loop with a logger on the extraction's output."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.primitives import LogVectorOutput
-    from se3drake.compiled import compile_loop
-    from se3drake.simulate import build, configure_simulator, initialize_context
+    from se3drake.run.compiled import compile_loop
+    from se3drake.run.simulate import build, configure_simulator, initialize_context
     sc = load_scenario(ROOT / f"diagrams/tracking/{name}.yaml")
     sc.simulation.accuracy = 1e-10
     sc.simulation.max_step = 0.002

@@ -1,5 +1,5 @@
 """Tracking versus path following (issue 12 item 4): the WrenchPulse disturbance and the
-study of se3drake.tracking_vs_path.
+study of se3drake.studies.tracking_vs_path.
 
 * the pulse is zero before its start and from its end on, the wrench in between, and
   its AutoDiffXd and Expression conversions give the same values (the Expression
@@ -24,9 +24,9 @@ import numpy as np
 import pydrake.symbolic as sym
 import pytest
 
-from se3drake.disturbances import WrenchPulse, WrenchPulseSource
-from se3drake.scenario import Scenario, ScenarioError, load_scenario
-from se3drake.simulate import run
+from se3drake.blocks.environment.disturbances import WrenchPulse, WrenchPulseSource
+from se3drake.scenarios.tracking import Scenario, ScenarioError, load_scenario
+from se3drake.run.simulate import run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,8 +150,10 @@ def test_pulse_sums_with_an_actuator_wrench_in_both_backends():
 # -- the study -------------------------------------------------------------------------
 
 def test_path_hook_without_a_disturbance_is_run_path_scenario():
-    from se3drake.path_scenario import load_path_scenario, run_path_scenario
-    from se3drake.tracking_vs_path import PATH_FILE, run_path_with_disturbance
+    from se3drake.scenarios.path import load_path_scenario
+    from se3drake.run.path_run import run_path_scenario
+    from se3drake.studies.tracking_vs_path import PATH_FILE
+    from se3drake.studies.tracking_vs_path_runs import run_path_with_disturbance
     psc = load_path_scenario(ROOT / PATH_FILE)
     a = run_path_scenario(psc, duration=3.0, progress=False)
     b = run_path_with_disturbance(psc, None, duration=3.0)
@@ -160,7 +162,7 @@ def test_path_hook_without_a_disturbance_is_run_path_scenario():
 
 
 def test_recovery_time_is_the_last_crossing_after_the_end():
-    from se3drake.tracking_vs_path import recovery_time
+    from se3drake.studies.tracking_vs_path_metrics import recovery_time
     t = np.arange(0.0, 10.01, 1.0)
     d = np.array([0, 0, 0.2, 0.3, 0.2, 0.04, 0.06, 0.02, 0.01, 0.0, 0.0])
     assert recovery_time(t, d, 0.05, after=4.0) == pytest.approx(6.0 + 0.01 / 0.04 - 4.0)
@@ -170,7 +172,7 @@ def test_recovery_time_is_the_last_crossing_after_the_end():
 
 @pytest.fixture(scope="module")
 def short_study():
-    from se3drake.tracking_vs_path import StudySettings, study
+    from se3drake.studies.tracking_vs_path import StudySettings, study
     st = StudySettings(duration=25.0, pulse_start=12.0, pulse_duration=5.0, settled_from=10.0,
                        accuracy_check=False)
     return study(st)
@@ -205,7 +207,7 @@ def test_study_started_on_the_path_path_following_stays_tracking_leaves(short_st
 
 
 def test_study_measures_the_return_to_the_path_under_the_pulse(short_study):
-    from se3drake.tracking_vs_path import recovery_time
+    from se3drake.studies.tracking_vs_path_metrics import recovery_time
     rep = short_study
     p = rep["pulse"]["path"]
     s = rep["runs"]["path_pulse"]
@@ -229,8 +231,10 @@ def test_study_measures_the_return_to_the_path_under_the_pulse(short_study):
 
 
 def test_report_prints_the_numbers_of_the_functions(short_study, tmp_path):
-    from se3drake.tracking_vs_path import _m, _s, recovery_time
-    from se3drake.tracking_vs_path_report import COMMAND, markdown, write_report
+    from se3drake.studies.tracking_vs_path_findings import _m, _s
+    from se3drake.studies.tracking_vs_path_metrics import recovery_time
+    from se3drake.studies.tracking_vs_path import COMMAND
+    from se3drake.reports.tracking_vs_path_report import markdown, write_report
     rep = short_study
     md = markdown(rep)
     assert COMMAND in md.splitlines()[2]

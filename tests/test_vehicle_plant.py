@@ -2,7 +2,7 @@
 input validation, equilibria and ports.
 
 Frames: z axis down, gravity +g e3, thrust -u1 R e3 (inertial), torque in the body frame,
-Omega in the body frame (see se3drake/geometry.py).
+Omega in the body frame (see se3drake/core/geometry.py).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 import se3drake as s
-from se3drake.geometry import (euler_to_rotation, orthogonality_error, quat_to_rotation,
-                               rotation_angle, rotation_to_quaternion, so3_exp)
+from se3drake.core.geometry import (euler_to_rotation, orthogonality_error, quat_to_rotation,
+                                    rotation_angle, rotation_to_quaternion, so3_exp)
 
 M = 2.0
 G = 9.81

@@ -1,4 +1,4 @@
-"""Vehicle parameter sets (diagrams/vehicles/) and their loader (se3drake.vehicles)."""
+"""Vehicle parameter sets (diagrams/vehicles/) and their loader (se3drake.scenarios.vehicles)."""
 
 import re
 from pathlib import Path
@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from se3drake import vehicles
-from se3drake.coaxial_helicopter import CoaxialHelicopter
-from se3drake.quadrotor import Quadrotor
-from se3drake.scenario import load_scenario
-from se3drake.vehicles import (expand_vehicle, expand_vehicle_text, load_yaml, vehicle_drag,
-                               vehicle_names)
+from se3drake.scenarios import vehicles
+from se3drake.blocks.vehicle.coaxial_helicopter import CoaxialHelicopter
+from se3drake.blocks.vehicle.quadrotor import Quadrotor
+from se3drake.scenarios.tracking import load_scenario
+from se3drake.scenarios.vehicles import (expand_vehicle, expand_vehicle_text, load_yaml,
+                                         vehicle_drag, vehicle_names)
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLES = ROOT / "diagrams" / "vehicles"
@@ -224,7 +224,7 @@ def test_the_vehicles_folder_can_be_moved(tmp_path, monkeypatch):
 @pytest.mark.parametrize("name", HOVERS)
 def test_the_hover_scenarios_are_asymptotically_stable(name):
     """The linearisation `se3drake linearize` reports (stability.linearize_scenario)."""
-    from se3drake.stability import linearize_scenario
+    from se3drake.studies.stability import linearize_scenario
     sc = load_scenario(VEHICLES / f"{name}.yaml")
     rep = linearize_scenario(sc)
     assert rep["verdict"] == "asymptotically stable"

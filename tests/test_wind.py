@@ -1,4 +1,4 @@
-"""Wind models (se3drake/wind.py): Dryden statistics from the Drake diagram, the
+"""Wind models (se3drake/blocks/environment/wind.py): Dryden statistics from the Drake diagram, the
 shaping filters against the MIL-F-8785C autocorrelations, seeding, parameter checks,
 gust timing, and scalar conversion of the WindSource.
 
@@ -14,9 +14,9 @@ from pydrake.systems.analysis import (DiscreteTimeApproximation, ResetIntegrator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Integrator, LinearSystem, LogVectorOutput
 
-from se3drake.sensors import seed_random_sources
-from se3drake.wind import (ConstantWind, DrydenWind, GustWind, WindSource, add_wind,
-                           set_stationary_turbulence)
+from se3drake.blocks.estimation.sensors import seed_random_sources
+from se3drake.blocks.environment.wind import (ConstantWind, DrydenWind, GustWind, WindSource,
+                                              add_wind, set_stationary_turbulence)
 
 FT = 0.3048
 
@@ -317,7 +317,7 @@ def test_wind_source_converts_to_autodiff_and_symbolic(wind):
 
 def test_models_load_from_tagged_yaml():
     """Scenario files tag the models (``wind: !DrydenWind {...}``); field types must be
-    real types (no ``from __future__ import annotations`` in se3drake/wind.py)."""
+    real types (no ``from __future__ import annotations`` in se3drake/blocks/environment/wind.py)."""
     from dataclasses import dataclass
     from typing import Optional, Union
     from pydrake.common.yaml import yaml_load_typed

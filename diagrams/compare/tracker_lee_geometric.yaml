@@ -26,8 +26,8 @@ extraction: !RotationExtraction
     direction: [1.0, 0.0, 0.0]
 # Lee, Leok and McClamroch (2010): projected thrust, e_R / e_Omega feedback, k_R = 200, k_Omega = 8.
 tracker: !LeeGeometric
-  kR: 200.0
-  kOmega: 8.0
+  KR: 200.0
+  KOmega: 8.0
 simulation:
   duration: 20.0
   integrator: runge_kutta3

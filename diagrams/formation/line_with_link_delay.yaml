@@ -1,4 +1,4 @@
-# A line of three vehicles whose links are sampled and delayed (se3drake.formation_loop's
+# A line of three vehicles whose links are sampled and delayed (se3drake.loops.formation_loop's
 # link_delay), with a finite link-delay margin inside the scan.
 #
 # What: vehicle 0 leads (pinned to x_d = (0, 0, -2), b = 1); the links are two-way and
@@ -16,7 +16,7 @@
 # 3.732 (Ren's condition: Re > 0), each giving s^2 + kd lambda s + kp lambda per axis:
 # -0.581 +- 0.857i, -1 and -12, -0.983 and -15.19.  Attitude gains: Section 5.4.1.
 #
-# Link parameters, and why (a scan with se3drake.formation_analysis.delay_margin_formation,
+# Link parameters, and why (a scan with se3drake.studies.formation_analysis.delay_margin_formation,
 # scan to 3 s, from the previous file: chain 0-1-2, K1 = 1, K2 = 1.5, h = 100 ms, 200 ms):
 # the chain with the live pin b = 1 never lost stability up to 3 s, and neither did weights
 # 0.25 to 2, (K1, K2) from (2, 1.5) to (5.06, 3.375), nor a ring at h = 100 ms with

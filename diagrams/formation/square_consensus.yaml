@@ -1,11 +1,11 @@
-# Square formation by leaderless consensus with a rendezvous point (se3drake.formation).
+# Square formation by leaderless consensus with a rendezvous point (se3drake.blocks.formation.law).
 #
 # What: four identical vehicles (Table 5.1: m = 2 kg, J = 1.2416 I) start spread out at
 # random attitudes and form a 2 m x 2 m square centred 3 m up (x_d = (0, 0, -3), z down).
 # Undirected ring 0-1-2-3-0 (symmetric: true); nobody is a leader: every vehicle is
 # pinned with the small kappa = 0.5 (Graph.consensus), so L + kappa I is nonsingular and
 # the team meets at the target.  The attitudes are fixed in the file: drawn once, uniform
-# on SO(3), with se3drake.montecarlo.uniform_quaternion and numpy default_rng(20141),
+# on SO(3), with se3drake.studies.montecarlo_sampling.uniform_quaternion and numpy default_rng(20141),
 # vehicles 0..3 in order (quaternions, scalar first: [0.513, -0.454, -0.655, -0.317],
 # [-0.040, -0.639, 0.761, 0.100], [-0.103, -0.578, 0.608, 0.534], [0.661, 0.720, 0.211, 0.001]);
 # vehicles 1 and 2 start nearly upside down (R33 = -0.98, -0.41).

@@ -1,9 +1,9 @@
-# Triangle formation, leader-follower (se3drake.formation, issue 14).
+# Triangle formation, leader-follower (se3drake.blocks.formation.law, issue 14).
 #
 # What: three vehicles fly to a triangle around the point (0, 0, -2) (2 m up; z is down).
 # Vehicle 0 is the leader (pinned: it alone sees the target) and starts upside down
 # (R = diag(1, -1, -1)); vehicles 1 and 2 listen to the leader only (a unit-weight tree,
-# the case where the global cascade argument of se3drake/formation.py applies).  The team
+# the case where the global cascade argument of se3drake/blocks/formation/law.py applies).  The team
 # is mixed: ModifiedTrace on rotation matrices (0), QuaternionPD on a quaternion plant (1),
 # LeeGeometric (2): each keeps its own attitude extraction and tracker.
 #

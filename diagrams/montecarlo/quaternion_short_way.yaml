@@ -1,6 +1,6 @@
 # The quaternion loop of thesis Figure 5.5 with the discontinuous "short way" stabilizer
 # tau_d = -K_Q sign(eta) nu(Q) - K_Omega Omega (sign(0) = +1), which does not unwind
-# (see se3drake/attitude_stabilizer.py).  Same vehicle, gains and integrator as
+# (see se3drake/blocks/control/attitude_stabilizer.py).  Same vehicle, gains and integrator as
 # diagrams/thesis/fig5_5_quaternion_upright.yaml; only tracker.sign differs.
 # Run: se3drake montecarlo diagrams/montecarlo/quaternion_short_way.yaml --samples 200 --seed 1 --workers 2 --duration 25 --out analysis/montecarlo/quaternion_short_way
 name: quaternion_short_way

@@ -29,7 +29,7 @@ translational: !NestedSaturation
   M2: [3.0, 3.0, 3.0]
   K1: [0.2, 0.2, 0.2]
   K2: [0.2, 0.2, 0.2]
-# Section 6.1: Phibar(T_d) with psibar = 0 (sign of phibar corrected, see se3drake/euler_attitude.py).
+# Section 6.1: Phibar(T_d) with psibar = 0 (sign of phibar corrected, see se3drake/blocks/control/euler_attitude.py).
 extraction: !EulerExtraction
   yaw: 0.0
 # Section 6.1: the Lyapunov attitude controller of [26], Table 6.3.

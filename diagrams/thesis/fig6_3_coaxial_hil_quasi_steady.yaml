@@ -4,7 +4,7 @@
 # except rotor_model: quasi_steady.  The rotor speeds are then not states: each is the steady state
 # of the full model's rotor law J_rz dOmega/dt = tau - b Omega^2 for the applied motor torque,
 # Omega = sqrt(max(tau, 0)/b), and the speed loop (K5) sits at its algebraic solution tau = b Omegabar^2
-# (se3drake/coaxial_helicopter.py).  This removes the rotor pole near -4250 1/s that makes the full
+# (se3drake/blocks/vehicle/coaxial_helicopter.py).  This removes the rotor pole near -4250 1/s that makes the full
 # loop stiff (two states fewer); trajectory.csv keeps the Omega_t, Omega_b columns (derived signals).
 # Measured over the 60 s on a shared 2-core machine (position error against 1e-10 references;
 # wall time of the integration, diagram backend / compiled backend median of 7 runs):
@@ -43,7 +43,7 @@ translational: !NestedSaturation
   M2: [3.0, 3.0, 3.0]
   K1: [0.2, 0.2, 0.2]
   K2: [0.2, 0.2, 0.2]
-# Section 6.1: Phibar(T_d) with psibar = 0 (sign of phibar corrected, see se3drake/euler_attitude.py).
+# Section 6.1: Phibar(T_d) with psibar = 0 (sign of phibar corrected, see se3drake/blocks/control/euler_attitude.py).
 extraction: !EulerExtraction
   yaw: 0.0
 # Section 6.1: the Lyapunov attitude controller of [26], Table 6.3.

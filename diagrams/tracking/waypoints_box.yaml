@@ -1,6 +1,6 @@
 # A box flown through its corners: five waypoints (a 4 m square at 2 m altitude, back to
 # the start) joined by a minimum-snap polynomial (Mellinger and Kumar 2011; solved as a
-# Drake MathematicalProgram QP, se3drake.reference.Waypoints), at rest at both ends, with
+# Drake MathematicalProgram QP, se3drake.blocks.reference.waypoints.Waypoints), at rest at both ends, with
 # continuity up to the snap at the corners.  The two-stage loop of Figure 4.1 tracks it
 # from hover at the first corner; the yaw follows the reference (!YawReference): a
 # quarter turn per leg.

@@ -47,7 +47,7 @@ actuator: !Quadrotor
   max_motor_torque: 6.710121e-04   # N m, derived: THRUST2TORQUE x THRUST_MAX 0.1125 N per rotor [BC] (steady speed up to 2212 rad/s, under [RP]'s rotor_speed_max 2500 rad/s)
   gyroscopic: false           # the thesis's rotor model (no gyroscopic torque)
 drag:
-  # Rotor drag F = -diag(dx, dy, dz) v_body at hover (N s/m), for se3drake.drag: derived
+  # Rotor drag F = -diag(dx, dy, dz) v_body at hover (N s/m), for se3drake.blocks.environment.drag: derived
   # [PB] K_aero x (sum of hover rotor speeds, 4 x 1696.77 rad/s with gamma above).
   rotor_drag: [6.2295e-03, 6.2295e-03, 6.9982e-03]   # N s/m, derived: 9.1785e-7 and 10.311e-7 kg/rad [PB] x 6787.07 rad/s
-  thrust_scaled: true        # se3drake.drag.Drag: scale by sqrt(u1/(m g)), i.e. by rotor speed: Foerster's K_aero multiplies the sum of rotor speeds
+  thrust_scaled: true        # se3drake.blocks.environment.drag.Drag: scale by sqrt(u1/(m g)), i.e. by rotor speed: Foerster's K_aero multiplies the sum of rotor speeds

@@ -33,7 +33,7 @@ actuator: !Quadrotor
   max_motor_torque: 0.096051024   # N m, derived: b x [RS] max_rot_velocity 838 rad/s squared (6.0 N a rotor, 3.6 m g in all)
   gyroscopic: false           # the thesis's rotor model (no gyroscopic torque)
 drag:
-  # Rotor drag F = -diag(dx, dy, dz) v_body at hover (N s/m), for se3drake.drag: derived
+  # Rotor drag F = -diag(dx, dy, dz) v_body at hover (N s/m), for se3drake.blocks.environment.drag: derived
   # [RS] rotor_drag_coefficient x (sum of hover rotor speeds, 4 x 441.684 rad/s) [RM].
   rotor_drag: [0.14247, 0.14247, 0.0]   # N s/m, derived: 8.06428e-05 x 1766.74 rad/s in-plane; RotorS has no axial rotor drag (dz = 0)
-  thrust_scaled: true        # se3drake.drag.Drag: scale by sqrt(u1/(m g)), i.e. by rotor speed: RotorS's drag is -|w| c v_perp per rotor
+  thrust_scaled: true        # se3drake.blocks.environment.drag.Drag: scale by sqrt(u1/(m g)), i.e. by rotor speed: RotorS's drag is -|w| c v_perp per rotor

@@ -1,0 +1,74 @@
+"""The attitude tracker: feedbacks (4.6) and (4.8) that turn a stabilizer into a tracker.
+
+With the reference ``(R_d, Omega_d, dOmega_d/dt)`` from the extraction, define (Theorem 4.3.1)
+
+    Rt = R_d^T R,          Omegat = Omega - Rt^T Omega_d
+
+(for quaternions ``Qt = Q_d^-1 * Q`` and ``Rt = sigma(Qt)``, Theorem 4.3.4; then
+``sigma(Qt^-1) = Rt^T`` and (4.8) is the same formula).  Rebuilt from first principles:
+``dRt/dt = Rt S(Omegat)`` and ``dOmegat/dt = dOmega/dt + S(Omegat) Rt^T Omega_d - Rt^T dOmega_d/dt``, so
+
+    tau = tau_d(Rt, Omegat) - Omegat x J Omegat + Omega x J Omega
+          - J ( S(Omegat) Rt^T Omega_d - Rt^T dOmega_d/dt )                      (4.6)
+
+gives the error dynamics (4.7): ``dRt/dt = Rt S(Omegat)``,
+``J dOmegat/dt + Omegat x J Omegat = tau_d(Rt, Omegat)``.  (4.8)'s term
+``J (d sigma(Qt^-1)/dt Omega_d + sigma(Qt^-1) dOmega_d/dt)`` is the same, since
+``d(Rt^T)/dt = -S(Omegat) Rt^T``.  The thrust is ``u1 = |T_d|``.
+"""
+
+from __future__ import annotations
+
+from se3drake.core.geometry import cross, quat_conjugate, quat_multiply, quat_to_rotation
+
+
+def tracking_torque(Rt, Omega, Omega_d, Omega_d_dot, J, tau_d):
+    """tau of (4.6) given the attitude error Rt, the body rate Omega and tau_d(Rt, Omegat).
+
+    Args:
+        Rt: attitude error R_d^T R (3x3).
+        Omega: body angular velocity.
+        Omega_d, Omega_d_dot: reference angular velocity and its derivative (in the
+            reference's body frame).
+        J: inertia (3x3).
+        tau_d: callable ``tau_d(Omegat) -> torque`` (the stabilizer at the current error).
+    Returns:
+        (tau, Omegat).
+    """
+    RtT_Wd = Rt.T @ Omega_d
+    Wt = Omega - RtT_Wd
+    JW = J @ Omega
+    JWt = J @ Wt
+    ff = cross(Wt, RtT_Wd) - Rt.T @ Omega_d_dot
+    tau = tau_d(Wt) - cross(Wt, JWt) + cross(Omega, JW) - J @ ff
+    return tau, Wt
+
+
+def rotation_error(Rd, R):
+    """Rt = R_d^T R."""
+    return Rd.T @ R
+
+
+def quaternion_error(Qd, Q):
+    """Qt = Q_d^-1 * Q."""
+    return quat_multiply(quat_conjugate(Qd), Q)
+
+
+def control(reference, attitude, Omega, J, stabilizer):
+    """u = (u1, tau) of (4.6)/(4.8) from the extraction's reference and the attitude state.
+
+    ``reference`` is (u1, R_d or Q_d, Omega_d, dOmega_d/dt); ``attitude`` is R (3x3)
+    or Q (4) matching ``stabilizer.representation``.
+    """
+    if hasattr(stabilizer, "control"):   # a complete tracking law (e.g. LeeGeometric)
+        return stabilizer.control(reference, attitude, Omega, J)
+    u1, Ad, Wd, Wd1 = reference
+    if stabilizer.representation == "quaternion":
+        Qt = quaternion_error(Ad, attitude)
+        Rt = quat_to_rotation(Qt)
+        err = Qt
+    else:
+        Rt = rotation_error(Ad, attitude)
+        err = Rt
+    tau, _ = tracking_torque(Rt, Omega, Wd, Wd1, J, lambda Wt: stabilizer.torque(err, Wt))
+    return u1, tau

@@ -1,0 +1,3 @@
+"""blocks.environment: wind, drag and wrench disturbances. May import core, blocks.vehicle
+and blocks.estimation.
+"""

@@ -1,0 +1,2 @@
+"""blocks.estimation: sensors and the complementary filter. May import core.
+"""

@@ -1,0 +1,3 @@
+"""blocks.reference: reference trajectories with exact derivatives (analytic curves,
+minimum-snap waypoints) and their LeafSystem. May import core.
+"""

@@ -1,0 +1,71 @@
+"""Scalar helpers generic over float, AutoDiffXd and symbolic Expression: clipping,
+selection and boolean flags that stay traceable by the compiled backend.
+"""
+
+import math
+
+import numpy as np
+import pydrake.symbolic as sym
+from pydrake.symbolic import Formula
+
+
+def clip_scalar(x, lo, hi):
+    """``(y, flag)``: x clipped to ``[lo, hi]`` and 1.0 if it was clipped (else 0.0).
+
+    Works on float and AutoDiffXd (whose comparisons compare values; a clipped
+    AutoDiffXd keeps its derivative vector's size, with zero derivatives) and on
+    symbolic Expression (``min(max(x, lo), hi)`` and an ``if_then_else`` flag): Drake's
+    direct-feedthrough analysis evaluates an :class:`~se3drake.blocks.vehicle.actuator.Actuator`
+    symbolically when a diagram is built, so the physical models (``wrench``,
+    ``derivatives``) must accept Expression.
+    """
+    below = x < lo
+    if type(below) is Formula:
+        return (sym.min(sym.max(x, lo), hi),
+                sym.if_then_else(sym.logical_or(below, x > hi), 1.0, 0.0))
+    if below:
+        return x * 0.0 + lo, 1.0
+    if x > hi:
+        return x * 0.0 + hi, 1.0
+    return x, 0.0
+
+
+def select(condition, a, b):
+    """``a`` where ``condition`` holds, else ``b``: a Python branch for float and
+    AutoDiffXd (whose comparisons give bools), ``if_then_else`` for a symbolic
+    Formula (so the allocations convert to Expression and compile)."""
+    if type(condition) is Formula:
+        return sym.if_then_else(condition, a, b)
+    return a if condition else b
+
+
+def both(p, q):
+    """Logical and of two conditions (bools or Formulas)."""
+    if type(p) is Formula or type(q) is Formula:
+        return sym.logical_and(p if type(p) is Formula else sym.Formula(bool(p)),
+                               q if type(q) is Formula else sym.Formula(bool(q)))
+    return bool(p) and bool(q)
+
+
+def flag_or(a, b):
+    """1.0 if either clip flag (0.0 or 1.0) is set: ``max`` for floats and AutoDiffXd
+    values, ``max`` of Expressions for symbolic flags."""
+    if isinstance(a, sym.Expression) or isinstance(b, sym.Expression):
+        return sym.max(a, b)
+    return max(float(a), float(b))
+
+
+def _positive(owner, name, value, allow_inf=False):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be a number, got {value!r}") from None
+    if not (v > 0 and (allow_inf or math.isfinite(v))) or math.isnan(v):
+        raise ValueError(f"{owner}.{name} must be > 0"
+                         + ("" if allow_inf else " and finite") + f", got {value!r}")
+    return v
+
+
+def _flag(owner, name, value):
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{owner}.{name} must be true or false, got {value!r}")

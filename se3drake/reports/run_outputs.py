@@ -1,0 +1,262 @@
+"""The files a run writes: the CSV trajectory, summary.json, the figures and the replay of
+the position, path and formation runs.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, Dict
+
+import numpy as np
+
+from se3drake.reports.animation import write_animation, write_formation_animation
+from se3drake.run.formation_run import CONVERGED_M, FormationRunResult, summarize_formation
+from se3drake.run.formation_run import trajectory_table as formation_trajectory_table
+from se3drake.run.path_run import CSV_COLUMNS, PathRunResult, _rotations, summarize_path
+from se3drake.run.simulate import RunResult
+from se3drake.scenarios.tracking import reference_positions
+from se3drake.run.summary import _gyro_bias, summarize
+from se3drake.run.tables import csv_text, output_dir, trajectory_table
+from se3drake.scenarios.common import _first_line
+from se3drake.scenarios.formation import reference_position
+
+
+def plot_formation_run(out_dir, res: FormationRunResult, name="formation.png"):
+    """Every path in three views (top x1-x2, side x1-x3, front x2-x3; x3 down drawn up)
+    with the places in the formation at the end, and the formation error (log scale)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(9.0, 7.0), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    X = res.x
+    n = X.shape[1]
+    ref_end = reference_position(res.scenario, res.t[-1])
+    places = res.law.offset_array + ref_end
+    colors = [f"C{i % 10}" for i in range(n)]
+    views = ((0, 1, "x1 (m)", "x2 (m)", "top view"), (0, 2, "x1 (m)", "-x3 (m, up)",
+                                                      "side view"),
+             (1, 2, "x2 (m)", "-x3 (m, up)", "front view"))
+    for k, (a, b, la, lb, title) in enumerate(views):
+        ax = fig.add_subplot(2, 2, k + 1)
+        sb = -1.0 if b == 2 else 1.0
+        for i in range(n):
+            ax.plot(X[:, i, a], sb * X[:, i, b], color=colors[i], lw=1.0, label=f"vehicle {i}")
+            ax.plot(X[0, i, a], sb * X[0, i, b], "o", color=colors[i], ms=4)
+            ax.plot(places[i, a], sb * places[i, b], "x", color="k", ms=6)
+        ax.set_xlabel(la)
+        ax.set_ylabel(lb)
+        ax.set_title(title, fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        if k == 0:
+            ax.legend(fontsize=7, loc="best")
+    ax = fig.add_subplot(2, 2, 4)
+    E = res.formation_errors
+    for i in range(n):
+        ax.semilogy(res.t, np.maximum(E[:, i], 1e-12), color=colors[i], lw=0.8, alpha=0.7)
+    ax.semilogy(res.t, np.maximum(E.max(axis=1), 1e-12), color="k", lw=1.4,
+                label="max over vehicles")
+    ax.axhline(float(res.scenario.simulation.target_tolerance or CONVERGED_M), color="0.5",
+               ls="--", lw=0.8, label="tolerance")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("distance to place (m)")
+    ax.set_title("formation error", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{res.scenario.name}: o start, x place at the end")
+    path = Path(out_dir) / name
+    fig.savefig(path, format="png")
+    return [path]
+
+
+def write_formation_outputs(res: FormationRunResult, out_dir, plots=True, meshcat=False,
+                            force=False, stream=None, csv=True, extra=None):
+    """trajectory.csv (unless ``csv`` is False), summary.json (last, strict JSON),
+    formation.png and with ``meshcat`` animation.html, staged and renamed into place;
+    ``extra``: {file name: text} written beside them (the same staging)."""
+    stream = sys.stderr if stream is None else stream
+    out = output_dir(out_dir, force)
+    try:
+        files = ["summary.json"]
+        if csv:
+            cols, data = formation_trajectory_table(res)
+            out.write_text("trajectory.csv", csv_text(cols, data))
+            files.insert(0, "trajectory.csv")
+        for name, text in (extra or {}).items():
+            out.write_text(name, text)
+            files.append(name)
+        summary = summarize_formation(res)
+        if plots and len(res.t) >= 2:
+            try:
+                for p in plot_formation_run(out.staging, res):
+                    out.adopt(Path(p).name)
+                    files.append(Path(p).name)
+            except Exception as e:  # noqa: BLE001 - a figure is not worth the run's data
+                summary["plot_error"] = f"{type(e).__name__}: {_first_line(e)}"
+                stream.write(f"se3drake: formation.png not drawn ({summary['plot_error']})\n")
+        if meshcat:
+            ok = np.all(np.isfinite(res.x), axis=(1, 2)) & np.all(
+                np.isfinite(res.R), axis=(1, 2, 3)) & np.all(np.isfinite(res.u[:, :, 0]),
+                                                             axis=1)
+            if ok.sum() >= 2:
+                sc = res.scenario
+                try:
+                    write_formation_animation(
+                        out.staging / "animation.html", res.t[ok], res.x[ok], res.R[ok],
+                        thrust=res.u[ok, :, 0], title=sc.name,
+                        hover_thrust=[m.vehicle.mass * m.vehicle.gravity
+                                      for m in sc.vehicles])
+                    out.adopt("animation.html")
+                    files.append("animation.html")
+                except Exception as e:  # noqa: BLE001
+                    summary["animation_error"] = f"{type(e).__name__}: {_first_line(e)}"
+                    stream.write(f"se3drake: animation.html not written "
+                                 f"({summary['animation_error']})\n")
+            else:
+                summary["animation_error"] = "fewer than two finite logged samples"
+        summary["files"] = files
+        out.write_json("summary.json", summary)
+        out.commit(summary_name="summary.json")
+    finally:
+        out.discard()
+    return summary
+
+
+def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, force=False,
+                       stream=None):
+    """Write trajectory.csv, summary.json, path_following.png (and animation.html with
+    ``meshcat``) into ``out_dir``: a folder (checked as :func:`se3drake.core.outputs.prepare`
+    does; one holding files se3drake did not write needs ``force``) or a prepared
+    OutputDir.  Every file is staged and renamed into place, summary.json last; the
+    JSON is strict (a non-finite number is null, listed under ``null_values``).
+    A figure that cannot be drawn is reported (``plot_error``), not fatal."""
+    stream = sys.stderr if stream is None else stream
+    out = output_dir(out_dir, force)
+    try:
+        X = res.state
+        R = _rotations(X)
+        data = np.column_stack([res.t, X[:, 0:6], R.reshape(-1, 9), X[:, 9:12], res.u,
+                                X[:, 6:9], res.u[:, 0], res.zeta_dot, res.h])
+        out.write_text("trajectory.csv", csv_text(CSV_COLUMNS, data))
+        summary = summarize_path(res)
+        files = ["trajectory.csv", "summary.json"]
+        if plots and len(res.t) >= 2:
+            try:
+                for p in plot_path_run(out.staging, res):
+                    out.adopt(Path(p).name)
+                    files.append(Path(p).name)
+            except Exception as e:  # noqa: BLE001 - a figure is not worth the run's data
+                summary["plot_error"] = f"{type(e).__name__}: {_first_line(e)}"
+                stream.write(f"se3drake: path_following.png not drawn "
+                             f"({summary['plot_error']})\n")
+        if meshcat:
+            ok = np.all(np.isfinite(X[:, 0:9]), axis=1) & np.isfinite(res.u[:, 0])
+            if ok.sum() >= 2:
+                sc = res.scenario
+                try:
+                    write_animation(out.staging / "animation.html", res.t[ok], X[ok, 0:3],
+                                    R[ok], thrust=res.u[ok, 0], title=sc.name,
+                                    hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
+                    out.adopt("animation.html")
+                    files.append("animation.html")
+                except Exception as e:  # noqa: BLE001
+                    summary["animation_error"] = f"{type(e).__name__}: {_first_line(e)}"
+                    stream.write(f"se3drake: animation.html not written "
+                                 f"({summary['animation_error']})\n")
+            else:
+                summary["animation_error"] = "fewer than two finite logged samples"
+                stream.write("se3drake: animation.html not written (fewer than two finite "
+                             "logged samples)\n")
+        summary["files"] = files
+        out.write_json("summary.json", summary)
+        out.commit(summary_name="summary.json")
+    finally:
+        out.discard()
+    return summary
+
+
+def plot_path_run(out_dir, res: PathRunResult):
+    """Figures 3.4-3.5: 3D path, speed, roll/pitch/yaw, thrust (one PNG, 2x2)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401
+    fig = Figure(figsize=(8.0, 6.0), dpi=120, layout="constrained")
+    FigureCanvasAgg(fig)
+    X, t = res.state, res.t
+    ax = fig.add_subplot(2, 2, 1, projection="3d")
+    C = res.law.path.points
+    ax.plot(C[:, 0], C[:, 1], C[:, 2], color="tab:red", lw=0.8, ls="--", label="C")
+    ax.plot(X[:, 0], X[:, 1], X[:, 2], color="tab:blue", lw=1.0, label="vehicle")
+    ax.invert_yaxis()
+    ax.invert_zaxis()   # z down: draw physically up
+    ax.set_xlabel("x1")
+    ax.set_ylabel("x2")
+    ax.set_zlabel("x3 (down)")
+    ax.legend(fontsize=7)
+    ax2 = fig.add_subplot(2, 2, 2)
+    ax2.plot(t, np.linalg.norm(X[:, 3:6], axis=1), color="tab:blue")
+    ax2.set_xlabel("time (s)")
+    ax2.set_ylabel("speed (m/s)")
+    ax3 = fig.add_subplot(2, 2, 3)
+    for k, (nm, c) in enumerate((("roll", "tab:green"), ("pitch", "tab:blue"),
+                                 ("yaw", "tab:red"))):
+        ax3.plot(t, np.degrees(X[:, 6 + k]), color=c, label=nm)
+    ax3.set_xlabel("time (s)")
+    ax3.set_ylabel("angle (degrees)")
+    ax3.legend(fontsize=7)
+    ax4 = fig.add_subplot(2, 2, 4)
+    ax4.plot(t, res.u[:, 0], color="tab:purple")
+    ax4.set_xlabel("time (s)")
+    ax4.set_ylabel("thrust zeta (N)")
+    fig.suptitle(res.scenario.name)
+    path = Path(out_dir) / "path_following.png"
+    fig.savefig(path, dpi=120, format="png")
+    return [path]
+
+
+def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
+                  force=False) -> Dict[str, Any]:
+    """Write trajectory.csv, summary.json, PNG plots (and animation.html) into out_dir.
+
+    ``out_dir`` is a folder (checked as :func:`se3drake.core.outputs.prepare` does; a folder
+    holding files se3drake did not write needs ``force``) or a prepared OutputDir.
+    Every file is staged and renamed into place, ``summary.json`` last."""
+    out = output_dir(out_dir, force)
+    try:
+        cols, data = trajectory_table(res)
+        out.write_text("trajectory.csv", csv_text(cols, data))
+        summary = summarize(res)
+        stage = out.staging
+        if plots and len(res.t) >= 2:
+            # deferred: se3drake.reports.plots imports matplotlib
+            from se3drake.reports.plots import plot_position_run
+            sc = res.scenario
+            target = (reference_positions(sc, res.t) if sc.reference is not None
+                      else np.asarray(sc.target_position, dtype=float))
+            paths = plot_position_run(stage, res.t, res.x, res.v, res.R, res.u, target,
+                                      title=sc.name,
+                                      hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
+            if "b_hat" in res.extra:
+                # deferred: se3drake.reports.plots imports matplotlib
+                from se3drake.reports.plots import plot_estimator
+                paths += plot_estimator(stage, res.t, res.extra["R_hat"], res.R,
+                                        res.extra["b_hat"], _gyro_bias(sc), title=sc.name)
+            if "applied_command" in res.extra:
+                # deferred: se3drake.reports.plots imports matplotlib
+                from se3drake.reports.plots import plot_actuators
+                paths += plot_actuators(stage, res.t, sc.actuator, res.extra, res.R,
+                                        res.Omega, title=sc.name)
+            for p in paths:
+                out.adopt(Path(p).name)
+        if meshcat and len(res.t) >= 2:
+            sc = res.scenario
+            write_animation(out.path_for("animation.html"), res.t, res.x, res.R,
+                            thrust=res.u[:, 0], title=sc.name,
+                            hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
+        summary["files"] = out.written + ["summary.json"]
+        out.write_json("summary.json", summary)
+        out.commit(summary_name="summary.json")
+    finally:
+        out.discard()
+    return summary

@@ -1,0 +1,363 @@
+"""The fast path: a closed loop compiled once from the blocks' own law code.
+
+A Python callback per block per evaluation is what makes a diagram of small Python
+LeafSystems slow (about 14 us of dispatch per call, plus numpy's per-call overhead
+on 3-vectors).  :func:`compile_loop` keeps every law written once and generic: it
+
+1. builds the loop's float Diagram and converts each *continuous or stateless*
+   leaf with ``ToSymbolic()`` (the same classes, the same ``_construct``);
+2. evaluates each leaf once, alone, with fresh symbolic variables on its state,
+   its time and its input ports (never the whole diagram as one tree: whole-loop
+   expressions are tens of millions of characters), and asks it for its run-time
+   *guards* (``compiled_guards(context)``: the conditions its float code checks,
+   such as |T_d| > 0 in the attitude extraction, see :class:`~se3drake.core._system.Guard`)
+   and its manifold projections (``manifold_projections()``);
+3. hash-conses all of it into one straight-line :class:`~se3drake.run.codegen.Program`
+   (a block's input variables stand for the upstream block's output nodes), and
+   emits one function for the loop's time derivatives and one per output port the
+   rest of the diagram reads (loggers, sampled sensors, sample-and-hold);
+4. compiles the C with the system's compiler and loads it through cffi, or, with no
+   compiler, ``exec``-s the same program as Python (a one-line notice says so);
+5. puts one :class:`CompiledLoopSystem` in place of the compiled leaves in a fresh
+   build of the same loop: blocks with discrete or abstract state (noise sources,
+   zero-order holds, the sample-and-hold delay) and the loggers stay Drake systems,
+   wired to the compiled block through named ports (``plant.state``,
+   ``tracker.control``, ...).
+
+The compiled block's continuous state is the original Diagram's, in the same order,
+so Drake's integrator takes the same steps; its per-step projections are the
+plant's and the filter's (Newton's polar iteration in C, equal to the SVD to
+round-off).  A failed guard raises the same :class:`SingularConfigurationError`
+(the block, the condition, the time and the state); a non-finite derivative too.
+
+Cache: the generated code is keyed by its SHA-256 and the shared library is kept in
+``$SE3DRAKE_CACHE_DIR`` (default ``~/.cache/se3drake``); a trace is also kept,
+keyed by the caller's description of the loop (for a scenario: its YAML without the
+initial condition and run settings) and a digest of the package's source, so a
+second run of the same scenario neither traces nor compiles.  Files are written to
+a temporary name and renamed into place (concurrent workers are safe).
+
+The compiled block is float-only by nature (it is machine code); ``Linearize`` and
+every analysis keep using the scalar-generic Diagram.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+
+import numpy as np
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from se3drake.core._system import SingularConfigurationError, describe_state
+from se3drake.run.compiled_build import (
+    FORMAT_VERSION,
+    CompileError,
+    _atomic_write,
+    _Functions,
+    cache_dir,
+    source_digest,
+)
+from se3drake.run.compiled_trace import block_label, trace
+
+
+# -- the compiled block ---------------------------------------------------------------
+
+class CompiledLoopSystem(LeafSystem):
+    """The compiled part of a closed loop as one LeafSystem (float only).
+
+    Its continuous state is the original Diagram's continuous state, in the same
+    order; ``plant.state``-style output ports give the compiled blocks' outputs that
+    the rest of the diagram reads, and its input ports take the outputs of the blocks
+    that stayed Drake systems.  Built by :func:`compile_loop`, not by hand.
+
+    .. pydrake_system::
+
+        name: CompiledLoopSystem
+        input_ports:
+        - <block>.<port> (one per signal from a block that is not compiled)
+        output_ports:
+        - <block>.<port> (one per compiled signal the rest of the diagram reads)
+    """
+
+    def __init__(self, plan, functions: _Functions):
+        LeafSystem.__init__(self)
+        self.plan = plan
+        self.functions = functions
+        n = plan["num_states"]
+        self._n = n
+        xc = self.DeclareContinuousState(n)
+        self._inputs = [self.DeclareVectorInputPort(p["name"], p["size"])
+                        for p in plan["inputs"]]
+        fn = {f["name"]: f for f in plan["functions"]}
+        self._fn = fn
+        d = fn["derivatives"]
+        self._d_call = functions.call["derivatives"]
+        self._d_y = functions.y["derivatives"][:n]
+        self._d_inputs = self._port_slots(d["inputs"])
+        # the input ports (and their slots in z) each output function reads, found once
+        self._slots = {name: self._port_slots(f["inputs"]) for name, f in fn.items()}
+        self._z = functions.z
+        for out in plan["outputs"]:
+            if out.get("whole_state"):
+                # the whole state (a plant alone in the loop): Drake's own port, no callback
+                self.DeclareStateOutputPort(out["name"], xc)
+                continue
+            f = fn[out["function"]]
+            prereq = {self.time_ticket(), self.xc_ticket()} | {
+                self.input_port_ticket(self._inputs[i].get_index()) for i in f["inputs"]}
+            self.DeclareVectorOutputPort(out["name"], out["size"],
+                                         partial(self._calc_output, f["name"]),
+                                         prerequisites_of_calc=prereq)
+        if plan["projections"]:
+            self.DeclarePerStepUnrestrictedUpdateEvent(self._project)
+
+    def _port_slots(self, indices):
+        return [(self._inputs[i], self.plan["inputs"][i]["slot"],
+                 self.plan["inputs"][i]["slot"] + self.plan["inputs"][i]["size"])
+                for i in indices]
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        z = self._z
+        z[0] = context.get_time()
+        z[1:1 + self._n] = context.get_continuous_state_vector().CopyToVector()
+        for port, lo, hi in self._d_inputs:
+            z[lo:hi] = port.Eval(context)
+        rc = self._d_call()
+        if rc:
+            self._fail("derivatives", rc, context)
+        derivatives.SetFromVector(self._d_y)
+
+    def _calc_output(self, name, context, output):
+        z = self._z
+        z[0] = context.get_time()
+        z[1:1 + self._n] = context.get_continuous_state_vector().CopyToVector()
+        for port, lo, hi in self._slots[name]:
+            z[lo:hi] = port.Eval(context)
+        rc = self.functions.call[name]()
+        if rc:
+            self._fail(name, rc, context)
+        output.SetFromVector(self.functions.y[name][:self.functions.size[name]])
+
+    def _fail(self, name, rc, context):
+        """The SingularConfigurationError of a failed generated function: the block by
+        class and Drake system name (``VehiclePlant 'plant'``, as the diagram backend's
+        messages name it by class), the failed condition or the entry that is not
+        finite (a state by name, an output by port and index), the time and state."""
+        t = context.get_time()
+        x = context.get_continuous_state_vector().CopyToVector()
+        value = float(self.functions.g[0])
+        f = self._fn[name]
+        plan = self.plan
+        if rc > 0:
+            guard = plan["guards"][f["guards"][rc - 1]]
+            why = guard["message"].format(value=value)
+            raise SingularConfigurationError(
+                f"{block_label(plan, guard['block'])} at t = {t:.6g} s: {why}; "
+                f"{self._block_inputs(guard['block'], context)}state = {describe_state(x)} "
+                "(compiled loop)")
+        owner = plan.get("state_owner")
+        out = next((o for o in plan["outputs"] if o.get("function") == name), None)
+        finite = np.isfinite(value)
+        if name == "derivatives":
+            i = int(value) if finite and 0 <= value < self._n else None
+            k = owner[i] if owner and i is not None else -1
+            who = block_label(plan, k) if k >= 0 else "compiled loop"
+            what = ("the derivatives" if i is None else
+                    f"the derivative of {'its state ' if k >= 0 else ''}"
+                    f"{plan['state_names'][i]}")
+        elif out is not None:
+            ks, ps = out["block"]
+            who = block_label(plan, ks)
+            port = out["name"].split(".", 1)[-1]
+            what = (f"its output {port!r}[{int(value)}]" if finite and
+                    0 <= value < out["size"] else f"its output {port!r}")
+        else:
+            who, what = "compiled loop", f"the function {name}"
+        how = "is not finite" + ("" if finite else
+                                 " (a math domain error in the generated Python)")
+        raise SingularConfigurationError(
+            f"{who} at t = {t:.6g} s: {what} {how}; state = {describe_state(x)} "
+            "(compiled loop)")
+
+    def _block_inputs(self, block, context):
+        """'port = [...]; ' for the inputs of a compiled block (for error messages)."""
+        rep = self.plan.get("guard_reports", {}).get(str(block))
+        if rep is None:
+            return ""
+        name = rep["function"]
+        for port, lo, hi in self._slots[name]:
+            self._z[lo:hi] = port.Eval(context)
+        self.functions.call[name]()
+        y = self.functions.y[name]
+        text, i = "", 0
+        for port, size in rep["ports"]:
+            text += f"{port} = {describe_state(y[i:i + size])}; "
+            i += size
+        return text
+
+    def _project(self, context, state):
+        xc = state.get_mutable_continuous_state().get_mutable_vector()
+        xc.SetFromVector(self.functions.project(xc.CopyToVector()))
+
+
+# -- putting it together --------------------------------------------------------------
+
+@dataclass
+class CompiledLoop:
+    """A loop whose continuous part runs as one compiled block.
+
+    Attributes:
+        diagram: the Diagram to simulate (the compiled block plus the kept blocks).
+        system: the :class:`CompiledLoopSystem` (named ``compiled_loop``).
+        handle: what the loop builder returned for the *new* diagram (its kept
+            blocks, loggers and random sources are live; its compiled blocks are not
+            in the diagram: use :attr:`reference` for their parameters).
+        reference: the loop built as a plain Diagram (same blocks, float): used for
+            the initial state and for parameters, never simulated here.
+        plan: the trace's layout (ports, guards, projections, operation count).
+        kind: ``"c"`` (compiled C through cffi) or ``"python"`` (generated Python).
+        timings: ``trace_s``, ``compile_s`` (0 when loaded from the cache), ``cached``.
+    """
+    diagram: Any
+    system: CompiledLoopSystem
+    handle: Any
+    reference: Any
+    reference_diagram: Any
+    plan: dict
+    kind: str
+    timings: Dict[str, Any] = field(default_factory=dict)
+    #: names, in :attr:`diagram`, of the blocks that stayed Drake systems (by index).
+    kept_names: Dict[int, str] = field(default_factory=dict)
+
+    @property
+    def loggers(self):
+        return self.handle.loggers
+
+    def state_of(self, block_name: str, root_context) -> np.ndarray:
+        """The continuous state of a compiled block (by name) in a context of
+        :attr:`diagram`."""
+        k = self.plan["system_names"].index(block_name)
+        idx = self.plan["state_index"][str(k)]
+        x = self.system.GetMyContextFromRoot(root_context).get_continuous_state_vector()
+        return x.CopyToVector()[idx]
+
+    def output_port(self, block_name: str, port_name: str):
+        """The compiled block's output port carrying ``block_name``'s ``port_name``."""
+        return self.system.GetOutputPort(f"{block_name}.{port_name}")
+
+    def set_state_from(self, reference_context, root_context):
+        """Copy the continuous state of a context of :attr:`reference_diagram` (set up
+        with the plain loop's own helpers) and the kept blocks' discrete states into a
+        context of :attr:`diagram`."""
+        x = reference_context.get_continuous_state_vector().CopyToVector()
+        self.system.GetMyContextFromRoot(root_context).SetContinuousState(x)
+        ref_systems = list(self.reference_diagram.GetSystems())
+        new = {s.get_name(): s for s in self.diagram.GetSystems()}
+        for k, keep in enumerate(self.plan["kept"]):
+            if not keep:
+                continue
+            src = ref_systems[k]
+            dst = new.get(self.kept_names[k])
+            if dst is None or not src.num_discrete_state_groups():
+                continue
+            a = src.GetMyContextFromRoot(reference_context)
+            b = dst.GetMyMutableContextFromRoot(root_context)
+            for g in range(src.num_discrete_state_groups()):
+                b.SetDiscreteState(g, a.get_discrete_state(g).CopyToVector())
+
+
+def _load_or_trace(make, key, expose, prefer_c, progress=None):
+    """(plan, functions, reference handle, reference diagram, timings)."""
+    b = DiagramBuilder()
+    ref = make(b)
+    ref_diagram = b.Build()
+    timings = {"cached": False, "trace_s": 0.0, "compile_s": 0.0}
+    entry = None
+    if key is not None:
+        kh = hashlib.sha256(json.dumps([key, list(map(list, expose)), source_digest()])
+                            .encode()).hexdigest()[:24]
+        entry = cache_dir() / f"trace_{kh}.json"
+        if entry.exists():
+            try:
+                data = json.loads(entry.read_text())
+                plan, c_source, py_source = data["plan"], data["c"], data["python"]
+                if plan.get("format") != FORMAT_VERSION:
+                    raise ValueError("old format")
+                timings["cached"] = True
+            except (ValueError, KeyError, OSError):
+                entry.unlink(missing_ok=True)
+                timings["cached"] = False
+    if not timings["cached"]:
+        plan, c_source, py_source = trace(ref_diagram, expose, progress=progress)
+        timings["trace_s"] = plan["trace_s"]
+        if entry is not None:
+            _atomic_write(entry, json.dumps({"plan": plan, "c": c_source,
+                                             "python": py_source}).encode())
+    names = [s.get_name() for s in ref_diagram.GetSystems()]
+    types = [type(s).__name__ for s in ref_diagram.GetSystems()]
+    if types != plan["system_types"] or len(names) != len(plan["system_names"]):
+        raise CompileError("compile_loop: the cached trace does not fit the loop "
+                           "(delete the cache folder)")
+    t0 = time.perf_counter()
+    fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c, progress=progress)
+    timings["compile_s"] = time.perf_counter() - t0
+    return plan, fns, ref, ref_diagram, timings
+
+
+def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = None,
+                 expose: Sequence[Tuple[str, str]] = (), prefer_c: bool = True,
+                 progress: Optional[bool] = None) -> CompiledLoop:
+    """Compile the loop that ``make(builder)`` adds to a DiagramBuilder.
+
+    ``make`` is called twice (the plain loop to trace and initialise from, and a
+    second build whose compiled blocks are replaced by the compiled block); it must
+    add the same blocks in the same order each time and return a handle (for the
+    position loop: a :class:`~se3drake.loops.position_loop.PositionLoop`).
+
+    Args:
+        key: a text that determines the generated code (for a scenario, its YAML
+            without the initial condition and run settings); with a key, the trace
+            is cached on disk as well as the library.
+        expose: extra (block, output port) signals of compiled blocks to give as
+            outputs of the compiled block.
+        prefer_c: False forces the generated Python.
+        progress: show the tracing and the C compilation (True), once they last ~2 s
+            (None: a long first compilation says so) or never (False).
+    Raises:
+        CompileError: a block cannot be compiled (the message names it).
+    """
+    plan, fns, ref, ref_diagram, timings = _load_or_trace(make, key, expose, prefer_c,
+                                                          progress)
+    b = DiagramBuilder()
+    handle = make(b)
+    new_systems = list(b.GetSystems())
+    if [type(s).__name__ for s in new_systems] != plan["system_types"]:
+        raise CompileError("compile_loop: make(builder) built different blocks twice")
+    kept_names = {k: new_systems[k].get_name() for k, keep in enumerate(plan["kept"]) if keep}
+    removed = {id(new_systems[k]) for k, keep in enumerate(plan["kept"]) if not keep}
+    if hasattr(handle, "__dict__"):
+        # The handle's compiled blocks leave the builder: point at the reference's
+        # (same parameters, never in a diagram that is simulated here).
+        for attr, value in list(vars(handle).items()):
+            if id(value) in removed:
+                setattr(handle, attr, getattr(ref, attr, None))
+    for k, keep in enumerate(plan["kept"]):
+        if not keep:
+            b.RemoveSystem(new_systems[k])
+    system = b.AddSystem(CompiledLoopSystem(plan, fns))
+    system.set_name("compiled_loop")
+    for i, p in enumerate(plan["inputs"]):
+        k, port = p["source"]
+        b.Connect(new_systems[k].get_output_port(port), system.get_input_port(i))
+    for j, out in enumerate(plan["outputs"]):
+        for k, port in out["sinks"]:
+            b.Connect(system.get_output_port(j), new_systems[k].get_input_port(port))
+    diagram = b.Build()
+    diagram.set_name("compiled_position_loop")
+    return CompiledLoop(diagram, system, handle, ref, ref_diagram, plan, fns.kind, timings,
+                        kept_names)

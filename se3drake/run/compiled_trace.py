@@ -1,0 +1,329 @@
+"""Tracing a closed loop's blocks into C: each continuous or stateless leaf evaluated once
+on symbolic variables, its guards kept.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+import pydrake.symbolic as sym
+
+from se3drake.run import codegen
+from se3drake.run.compiled_build import FORMAT_VERSION, CompileError
+from se3drake.core.progress import PhaseProgress
+
+
+# -- naming blocks in messages -------------------------------------------------------------------------
+
+def block_type(name: str) -> str:
+    """A Drake system's class name without its scalar-type suffix
+    (``VehiclePlant_𝓣float𝓤`` -> ``VehiclePlant``), as the diagram's messages name it."""
+    return name.split("_\U0001d4e3")[0]
+
+
+def block_label(plan, k) -> str:
+    """``VehiclePlant 'plant'``: block ``k`` of a plan by class and Drake system name."""
+    return f"{block_type(plan['system_types'][k])} {plan['system_names'][k]!r}"
+
+
+#: the entries of a vehicle plant's state per attitude representation.
+_ATTITUDE_LABELS = {"rotation_matrix": [f"R[{i},{j}]" for i in range(3) for j in range(3)],
+                    "quaternion": [f"q[{i}]" for i in range(4)],
+                    "euler": ["phi", "theta", "psi"]}
+
+
+def state_labels(system, n) -> Optional[List[str]]:
+    """What each of a leaf's ``n`` continuous state entries is (``x[0]``, ``R[0,1]``,
+    ``Omega[2]``, a rotor speed, ...), for messages; None when unknown."""
+    kind = block_type(type(system).__name__)
+    labels = None
+    if kind == "VehiclePlant" and getattr(system, "representation", None) in _ATTITUDE_LABELS:
+        labels = ([f"x[{i}]" for i in range(3)] + [f"v[{i}]" for i in range(3)]
+                  + _ATTITUDE_LABELS[system.representation]
+                  + [f"Omega[{i}]" for i in range(3)])
+    elif kind == "ComplementaryFilterSystem":
+        labels = ([f"R_hat[{i},{j}]" for i in range(3) for j in range(3)]
+                  + [f"b_hat[{i}]" for i in range(3)])
+    elif kind == "PathFollowingController":
+        labels = ["zeta", "zeta_dot"]
+    elif hasattr(system, "integrated") and hasattr(getattr(system, "model", None),
+                                                    "state_names"):
+        labels = [str(system.model.state_names[i]) for i in system.integrated]
+    return labels if labels is not None and len(labels) == n else None
+
+
+class _naming:
+    """Turn a :class:`~se3drake.run.codegen.ProgramError` (an expression the generator cannot
+    translate) into a :class:`CompileError` naming the block and what was traced, so the
+    run falls back to the diagram with a message about the block, not a generated
+    variable."""
+
+    def __init__(self, name, system, what):
+        self.where = (f"compile_loop: block {name!r} "
+                      f"({block_type(type(system).__name__)}) {what}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, e, tb):
+        if kind is not None and issubclass(kind, codegen.ProgramError):
+            raise CompileError(f"{self.where}: {e}") from e
+        return False
+
+
+
+def _kept(system) -> bool:
+    """Blocks that stay Drake systems: loggers and anything with discrete or abstract
+    state (noise sources, holds, delays)."""
+    return (type(system).__name__ == "VectorLogSink"
+            or system.num_discrete_state_groups() > 0 or system.num_abstract_states() > 0)
+
+
+def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bool] = None
+          ) -> Tuple[dict, str, str]:
+    """Trace a float Diagram: returns (plan, C source, Python source).
+
+    ``expose``: extra (block name, output port name) signals to give as outputs of the
+    compiled block (besides those the kept blocks read).  ``progress``: show the
+    blocks traced (True), after ~2 s (None) or never (False):
+    :class:`~se3drake.core.progress.PhaseProgress`."""
+    t0 = time.perf_counter()
+    if diagram.num_input_ports() or diagram.num_output_ports():
+        raise CompileError("compile_loop: the diagram has exported ports; the fast path "
+                           "compiles closed loops only")
+    systems = list(diagram.GetSystems())
+    names = [s.get_name() for s in systems]
+    index = {n: k for k, n in enumerate(names)}
+    shown = PhaseProgress("compiling the loop: symbolic", len(systems), unit="block",
+                          progress=progress)
+    conn = {}
+    for (sin, pin), (sout, pout) in diagram.connection_map().items():
+        conn[(index[sin.get_name()], int(pin))] = (index[sout.get_name()], int(pout))
+    kept = [_kept(s) for s in systems]
+
+    # The diagram's continuous state, leaf by leaf (found, not assumed).
+    ctx = diagram.CreateDefaultContext()
+    n = ctx.num_continuous_states()
+    ctx.SetContinuousState(np.arange(n, dtype=float))
+    state_index = {}
+    for k, s in enumerate(systems):
+        if s.num_continuous_states():
+            if kept[k]:
+                raise CompileError(f"compile_loop: block {names[k]!r} has both continuous "
+                                   "and discrete/abstract state; not supported")
+            v = s.GetMyContextFromRoot(ctx).get_continuous_state_vector().CopyToVector()
+            state_index[k] = [int(i) for i in v]
+    state_names = [f"x{i}" for i in range(n)]
+    state_owner = [-1] * n                # the block of each state entry (messages)
+    for k, idx in state_index.items():
+        labels = state_labels(systems[k], len(idx))
+        for j, i in enumerate(idx):
+            state_names[i] = f"{names[k]}[{j}]" + (f" ({labels[j]})" if labels else "")
+            state_owner[i] = k
+
+    t_var = sym.Variable("t")
+    x_vars = [sym.Variable(f"x{i}") for i in range(n)]
+    inputs: List[dict] = []           # compiled block's input ports (from kept blocks)
+    input_of: Dict[Tuple[int, int], int] = {}
+    pending: Dict[int, Tuple[int, int, int]] = {}   # variable id -> (block, port, element)
+    prog_ref: List[codegen.Program] = []
+
+    def ext_input(k, p):
+        """Input port of the compiled block for kept block k's output port p."""
+        i = input_of.get((k, p))
+        if i is None:
+            port = systems[k].get_output_port(p)
+            prog = prog_ref[0]
+            vars_ = [sym.Variable(f"in{len(inputs)}_{e}") for e in range(port.size())]
+            slot = prog.num_inputs
+            nodes = [prog.add_input(v) for v in vars_]
+            i = len(inputs)
+            inputs.append({"name": f"{names[k]}.{port.get_name()}", "size": port.size(),
+                           "slot": slot, "source": [k, p], "nodes": nodes})
+            input_of[(k, p)] = i
+        return i
+
+    out_nodes: Dict[Tuple[int, int], List[int]] = {}
+    sym_sys, sym_ctx, owned = {}, {}, {}
+
+    def output_nodes(k, p):
+        nodes = out_nodes.get((k, p))
+        if nodes is None:
+            try:
+                values = sym_sys[k].get_output_port(p).Eval(sym_ctx[k])
+            except Exception as e:  # noqa: BLE001 - re-raised with the block's name
+                raise CompileError(f"compile_loop: block {names[k]!r} output "
+                                   f"{systems[k].get_output_port(p).get_name()!r} cannot be "
+                                   f"evaluated symbolically: {e}") from e
+            with _naming(names[k], systems[k],
+                         f"output {systems[k].get_output_port(p).get_name()!r}"):
+                nodes = [prog_ref[0].add(v)
+                         for v in np.asarray(values, dtype=object).reshape(-1)]
+            out_nodes[(k, p)] = nodes
+            owned.setdefault(k, set()).update(nodes)
+        return nodes
+
+    def resolve(v):
+        where = pending.get(v.get_id())
+        if where is None:
+            raise CompileError(f"compile_loop: variable {v.get_name()} belongs to no port")
+        k, p, e = where
+        src = conn[(k, p)]
+        if kept[src[0]]:
+            return inputs[ext_input(*src)]["nodes"][e]
+        return output_nodes(*src)[e]
+
+    prog = codegen.Program([t_var] + x_vars, resolve=resolve)
+    prog_ref.append(prog)
+    for k, s in enumerate(systems):
+        shown.step(k + 1, names[k])
+        if kept[k]:
+            continue
+        try:
+            ss = s.ToSymbolic()
+        except Exception as e:  # noqa: BLE001
+            raise CompileError(f"compile_loop: block {names[k]!r} ({type(s).__name__}) does "
+                               f"not convert to Expression: {e}") from e
+        c = ss.CreateDefaultContext()
+        c.SetTime(sym.Expression(t_var))
+        if k in state_index:
+            c.SetContinuousState(np.array([sym.Expression(x_vars[i]) for i in state_index[k]],
+                                          dtype=object))
+        for p in range(s.num_input_ports()):
+            if (k, p) not in conn:
+                continue
+            port = ss.get_input_port(p)
+            vars_ = [sym.Variable(f"{names[k]}_{p}_{e}") for e in range(port.size())]
+            for e, v in enumerate(vars_):
+                pending[v.get_id()] = (k, p, e)
+            port.FixValue(c, np.array([sym.Expression(v) for v in vars_], dtype=object))
+        sym_sys[k], sym_ctx[k] = ss, c
+
+    # Derivatives, in the diagram's state order.
+    deriv = [None] * n
+    shown.label, shown.total = "compiling the loop: derivatives", len(state_index)
+    for j, (k, idx) in enumerate(state_index.items()):
+        shown.step(j + 1, names[k])
+        try:
+            d = sym_sys[k].EvalTimeDerivatives(sym_ctx[k]).CopyToVector()
+        except Exception as e:  # noqa: BLE001
+            raise CompileError(f"compile_loop: block {names[k]!r}'s derivatives cannot be "
+                               f"evaluated symbolically: {e}") from e
+        with _naming(names[k], systems[k], "derivatives"):
+            nodes = [prog.add(v) for v in d]
+        owned.setdefault(k, set()).update(nodes)
+        for i, node in zip(idx, nodes):
+            deriv[i] = node
+
+    # Exposed outputs: what kept blocks read, and what the caller asked for.
+    wanted = []
+    for (k, p), (ks, ps) in sorted(conn.items()):
+        if kept[k] and not kept[ks] and (ks, ps) not in wanted:
+            wanted.append((ks, ps))
+    for bname, pname in expose:
+        if bname not in index:
+            raise CompileError(f"compile_loop: no block named {bname!r} to expose")
+        ks = index[bname]
+        if kept[ks]:
+            continue
+        ps = systems[ks].GetOutputPort(pname).get_index()
+        if (ks, int(ps)) not in wanted:
+            wanted.append((ks, int(ps)))
+    outputs = []
+    state_nodes = [prog.nodes.index(("in", 1 + i)) for i in range(n)]
+    shown.label, shown.total = "compiling the loop: outputs", len(wanted)
+    for j, (ks, ps) in enumerate(wanted):
+        shown.step(j + 1, names[ks])
+        nodes = output_nodes(ks, ps)
+        outputs.append({"name": f"{names[ks]}.{systems[ks].get_output_port(ps).get_name()}",
+                        "size": len(nodes), "block": [ks, ps], "nodes": nodes,
+                        "whole_state": n > 0 and nodes == state_nodes,
+                        "sinks": [[k, p] for (k, p), src in sorted(conn.items())
+                                  if src == (ks, ps) and kept[k]]})
+
+    # Guards: the blocks' run-time checks, now as nodes.
+    guards = []
+    for k in sorted(sym_sys):
+        get = getattr(sym_sys[k], "compiled_guards", None)
+        if get is None:
+            continue
+        for gd in get(sym_ctx[k]):
+            with _naming(names[k], systems[k], "run-time check"):
+                node = prog.add(gd.value)
+            guards.append({"system": names[k], "node": node,
+                           "minimum": float(gd.minimum), "message": gd.message, "block": k})
+
+    # Projections after each step, in the diagram's state coordinates.
+    projections = []
+    for k, idx in state_index.items():
+        get = getattr(systems[k], "manifold_projections", None)
+        for offset, kind in (get() if get is not None else []):
+            size = 9 if kind == "so3" else 4
+            where = idx[offset:offset + size]
+            if where != list(range(where[0], where[0] + size)):
+                raise CompileError(f"compile_loop: {names[k]!r}'s projected state is not "
+                                   "contiguous in the diagram's state")
+            projections.append([where[0], kind])
+
+    # One function per signal; each carries the guards of the blocks it evaluates.
+    nin = prog.num_inputs
+
+    def function(name, roots):
+        cone = set(prog.cone(roots))
+        used = {k for k, nodes in owned.items() if nodes & cone}
+        gids = [i for i, g in enumerate(guards) if g["block"] in used]
+        slots = prog.inputs_of(roots + [guards[i]["node"] for i in gids])
+        ports = sorted({i for i, p in enumerate(inputs)
+                        for s in slots if p["slot"] <= s < p["slot"] + p["size"]})
+        return {"name": name, "outputs": roots, "guards": gids, "inputs": ports}
+
+    shown.label, shown.total = "compiling the loop: functions", len(outputs) + 1
+    shown.unit = "function"
+    shown.step(1, "derivatives")
+    functions = [function("derivatives", deriv)]
+    for j, out in enumerate(outputs):
+        shown.step(j + 2, f"output_{j}")
+        f = function(f"output_{j}", out["nodes"])
+        out["function"] = f["name"]
+        functions.append(f)
+    # For the error message of a failed guard: the guarded block's inputs, unguarded.
+    reports = {}
+    for k in sorted({g["block"] for g in guards}):
+        nodes, ports = [], []
+        for p in range(systems[k].num_input_ports()):
+            src = conn.get((k, p))
+            if src is None:
+                continue
+            nn = (inputs[ext_input(*src)]["nodes"] if kept[src[0]] else output_nodes(*src))
+            ports.append([systems[k].get_input_port(p).get_name(), len(nn)])
+            nodes += nn
+        f = function(f"inputs_{k}", nodes)
+        f["guards"] = []
+        functions.append(f)
+        reports[str(k)] = {"function": f["name"], "ports": ports}
+    spec = [(f["name"], f["outputs"],
+             [(guards[i]["node"], guards[i]["minimum"]) for i in f["guards"]])
+            for f in functions]
+    shown.label, shown.total = "compiling the loop", None
+    shown.step(None, f"writing the C and Python code ({prog.num_operations()} operations)")
+    c_source = codegen.emit_c(prog, spec) + codegen.emit_c_projections(projections)
+    py_source = codegen.emit_python(prog, spec) + codegen.emit_python_projections(projections)
+    shown.done("traced")
+    plan = {
+        "format": FORMAT_VERSION, "num_states": n, "num_inputs": nin,
+        "state_names": state_names, "state_owner": state_owner, "system_names": names,
+        "system_types": [type(s).__name__ for s in systems],
+        "kept": kept, "state_index": {str(k): v for k, v in state_index.items()},
+        "inputs": [{k: v for k, v in p.items() if k != "nodes"} for p in inputs],
+        "outputs": [{k: v for k, v in o.items() if k != "nodes"} for o in outputs],
+        "functions": [{k: v for k, v in f.items() if k != "outputs"} | {
+            "outputs": list(range(len(f["outputs"])))} for f in functions],
+        "guards": [{k: v for k, v in g.items() if k != "node"} for g in guards],
+        "guard_reports": reports,
+        "projections": projections,
+        "operations": prog.num_operations(),
+        "trace_s": time.perf_counter() - t0,
+    }
+    return plan, c_source, py_source

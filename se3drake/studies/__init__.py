@@ -1,0 +1,3 @@
+"""studies: analyses built on runs (Monte Carlo, robustness, delay margin, stability,
+benchmarks, comparisons). May import core, blocks, loops, scenarios, run.
+"""

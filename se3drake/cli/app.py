@@ -157,11 +157,17 @@ def _cmd_benchmark(args):
     return benchmark(out, quick=args.quick, force=args.force)
 
 
+#: the Monte Carlo verb's body per scenario kind (the kinds of se3drake.api.kinds): its
+#: options differ by kind (a formation draws every vehicle's attitude, serially).
+MONTECARLO_BODY = {"position": montecarlo, "formation": montecarlo_command}
+
+
 def _cmd_montecarlo(args):
     check_options(args)
-    if kind_of_file(args.scenario).name == "formation":
-        return montecarlo_command(args)
-    return montecarlo(args)
+    kind = kind_of_file(args.scenario)
+    if kind.name not in MONTECARLO_BODY:
+        raise kind.not_for("montecarlo", args.scenario)
+    return MONTECARLO_BODY[kind.name](args)
 
 
 def _backend_option(parser):

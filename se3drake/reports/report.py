@@ -173,11 +173,24 @@ COMPARISONS = {
 }
 
 
+def _relative(path) -> str:
+    """``path`` relative to the checkout when it is inside it (reports name no machine's
+    folders)."""
+    try:
+        return Path(path).resolve().relative_to(ROOT.resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def comparisons(out_dir=ANALYSIS, stream=sys.stderr):
     for name, files in COMPARISONS.items():
         paths = [f"diagrams/compare/{f}.yaml" for f in files]
         stream.write(f"report: compare {name}\n")
         rows, runs, first = compare([ROOT / p for p in paths])
+        for r in rows:          # the report of record names the files as the command does
+            for key in ("file", "start_and_goal_from"):
+                if r.get(key):
+                    r[key] = _relative(r[key])
         write_comparison(rows, runs, first, Path(out_dir) / "compare" / name,
                          command="se3drake compare " + " ".join(paths)
                          + f" --out analysis/compare/{name}")

@@ -450,8 +450,8 @@ def montecarlo_formation(sc, samples, seed=0, duration=None, backend=None,
             "wilson_95": [lo, hi],
             "max_final_formation_error_m": max(errs) if errs else None,
             "median_final_formation_error_m": float(np.median(errs)) if errs else None,
-            "drawn": "every vehicle's attitude uniform on SO(3) (se3drake.studies.montecarlo."
-                     "uniform_quaternion, numpy default_rng(seed), vehicles in order per "
+            "drawn": "every vehicle's attitude uniform on SO(3) (se3drake.studies."
+                     "montecarlo_sampling.uniform_quaternion, numpy default_rng(seed), vehicles in order per "
                      "sample); positions, velocities and rates as in the file",
             "backend": runner.backend, "wall_time_s": time.perf_counter() - wall0,
             "failures": [r for r in rows if not r["converged"]], "runs": rows}

@@ -256,9 +256,9 @@ def test_reproduce_out_relative_to_the_cwd(tmp_path, monkeypatch, capsys):
 
 
 def test_benchmark_out_relative_to_the_cwd(tmp_path, monkeypatch):
-    from se3drake.cli import app          # the CLI's own name for the benchmark's main
+    from se3drake.cli import verbs        # the CLI's own name for the benchmark's main
     got = []
-    monkeypatch.setattr(app, "benchmark",
+    monkeypatch.setattr(verbs, "benchmark",
                         lambda out, quick=False, force=False: got.append(Path(out)) or 0)
     monkeypatch.chdir(tmp_path)
     assert main(["benchmark", "--out", "b.md", "--quick"]) == 0

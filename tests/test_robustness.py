@@ -27,6 +27,7 @@ from se3drake.studies import robustness_sweep
 from se3drake.studies import robustness_predictions
 from se3drake.cli import robustness_command
 from se3drake.cli.app import _common
+from se3drake.cli.robustness_options import add_parser
 from se3drake.core.errors import EXIT_INTERRUPTED, EXIT_OK, InputError
 from se3drake.scenarios.tracking import dump_scenario, load_scenario
 
@@ -58,7 +59,7 @@ def _file(tmp_path, extra=SPEC, name="scenario.yaml", base=ROTATION):
 def _args(*argv):
     p = argparse.ArgumentParser(prog="se3drake")
     sub = p.add_subparsers(dest="command", required=True)
-    robustness_command.add_parser(sub, _common)
+    add_parser(sub, _common)
     return p.parse_args(["robustness", *map(str, argv)])
 
 

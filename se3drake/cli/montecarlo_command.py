@@ -51,7 +51,6 @@ from se3drake.studies.montecarlo_sampling import (
     DEFAULT_VELOCITY_RANGE,
 )
 
-
 #: the keys of ``montecarlo.json`` the command prints (stdout, JSON).
 SHOWN = ("status", "measured_against", "samples", "requested_samples", "converged",
          "converged_fraction", "raised", "diverged", "budget_exceeded", "workers", "wall_time_s",

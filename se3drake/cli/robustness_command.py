@@ -42,7 +42,6 @@ from se3drake.scenarios.robustness import parse_vary, with_overrides
 from se3drake.scenarios.tracking import load_robustness, validate
 from se3drake.studies.robustness import check_against, run_robustness
 
-
 #: the keys of ``robustness.json`` the command prints (stdout, JSON).
 SHOWN = ("status", "samples", "requested_samples", "converged", "converged_fraction",
          "tolerance_m", "varied", "final_error_m", "max_error_m", "settling_time_s",
@@ -52,43 +51,6 @@ SHOWN = ("status", "samples", "requested_samples", "converged", "converged_fract
 
 def _say(text):
     print(f"se3drake robustness: {text}", file=sys.stderr)
-
-
-def add_parser(subparsers, common):
-    """Register ``robustness`` on ``subparsers``; ``common(parser, out=..., budget=True)``
-    adds the options every verb shares (:func:`se3drake.cli.app._common`: ``--debug``,
-    ``--out``, ``--force``, ``--max-wall-time``).  Returns the parser."""
-    p = subparsers.add_parser(
-        "robustness", help="robustness to mass, inertia, wind, drag and gyro-bias "
-        "uncertainty: convergence over sampled parameters, replayable failures")
-    p.add_argument("scenario", help="scenario YAML; its optional 'robustness:' key gives "
-                   "the parameter ranges")
-    p.add_argument("--samples", type=int, required=True, help="number of samples")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes (default: CPU count; 1 = serial, in-process)")
-    common(p, out="out/robustness", budget=True)
-    p.add_argument("--oversubscribe", action="store_true",
-                   help="allow more workers than CPUs")
-    p.add_argument("--duration", type=float, default=None,
-                   help="simulated time per sample (default: the scenario's)")
-    p.add_argument("--random-attitude", action="store_true",
-                   help="start each sample from the Monte Carlo's random initial state "
-                   "(attitude uniform on SO(3)) instead of the scenario's")
-    p.add_argument("--vary", action="append", default=[], metavar="NAME=LO,HI",
-                   help="vary a parameter uniformly in [LO, HI] (overrides the file; "
-                   "NAME=V fixes it, NAME=off removes it): mass_scale, inertia_scale, "
-                   "wind_speed, wind_direction_deg, turbulence, rotor_drag_scale, gyro_bias")
-    p.add_argument("--tolerance", type=float, default=None, metavar="M",
-                   help="converged: final distance to the target below M (m; default the "
-                   "file's robustness.tolerance_m, 0.5)")
-    p.add_argument("--settle-by", type=float, default=None, metavar="S",
-                   help="converged also requires staying within the tolerance from S s on")
-    p.add_argument("--progress", action="store_true", help="always show progress")
-    p.add_argument("--backend", choices=("compiled", "diagram"), default=None,
-                   help="compiled (default: the scenario's simulation.backend) or diagram")
-    p.set_defaults(func=main)
-    return p
 
 
 def check_options(args):

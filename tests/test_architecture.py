@@ -113,3 +113,16 @@ def test_function_local_package_imports_say_why_they_are_deferred():
             if "# deferred:" not in here and "# deferred:" not in above:
                 missing.append(f"{path.relative_to(ROOT)}:{lineno} -> {t}")
     assert not missing, "\n".join(missing)
+
+
+def test_every_verb_of_the_command_line_has_a_body():
+    """The parser names each verb's body by string (cli/verbs.py loads on use): every
+    name must exist there, or the verb would be an internal error."""
+    import argparse
+
+    from se3drake.cli import app, verbs
+    sub = next(a for a in app._parser()._actions if isinstance(a, argparse._SubParsersAction))
+    names = {verb: p.get_default("func") for verb, p in sub.choices.items()}
+    assert {"simulate", "linearize", "robustness", "montecarlo", "report"} <= set(names)
+    missing = {verb: f for verb, f in names.items() if not callable(getattr(verbs, f, None))}
+    assert not missing, missing

@@ -11,6 +11,7 @@ from se3drake.api.kinds import kind_of_file
 from se3drake.cli.formation_commands import montecarlo_command
 from se3drake.cli.messages import say as _say
 from se3drake.cli.montecarlo_command import main as montecarlo
+from se3drake.cli.robustness_command import main as robustness
 from se3drake.core.errors import (
     EXIT_INTERRUPTED,
     InputError,
@@ -148,3 +149,7 @@ def _cmd_montecarlo(args):
     if kind.name not in MONTECARLO_BODY:
         raise kind.not_for("montecarlo", args.scenario)
     return MONTECARLO_BODY[kind.name](args)
+
+
+def _cmd_robustness(args):
+    return robustness(args)

@@ -22,6 +22,44 @@ from se3drake.scenarios.common import _first_line
 from se3drake.scenarios.formation import reference_position
 
 
+def _draw_figures(out, files, summary, stream, draw, what):
+    """Figures drawn by ``draw(staging folder) -> paths`` into the staging folder and
+    counted as written; a figure that cannot be drawn is reported (``plot_error``), not
+    fatal: a figure is not worth the run's data."""
+    try:
+        for p in draw(out.staging):
+            out.adopt(Path(p).name)
+            files.append(Path(p).name)
+    except Exception as e:  # noqa: BLE001
+        summary["plot_error"] = f"{type(e).__name__}: {_first_line(e)}"
+        stream.write(f"se3drake: {what} not drawn ({summary['plot_error']})\n")
+
+
+def _draw_animation(out, files, summary, stream, ok, draw):
+    """``animation.html`` drawn by ``draw(path)`` from the samples ``ok`` (at least two
+    finite ones needed); a failure is reported (``animation_error``), not fatal."""
+    if ok.sum() < 2:
+        summary["animation_error"] = "fewer than two finite logged samples"
+        stream.write("se3drake: animation.html not written (fewer than two finite "
+                     "logged samples)\n")
+        return
+    try:
+        draw(out.staging / "animation.html")
+        out.adopt("animation.html")
+        files.append("animation.html")
+    except Exception as e:  # noqa: BLE001
+        summary["animation_error"] = f"{type(e).__name__}: {_first_line(e)}"
+        stream.write(f"se3drake: animation.html not written "
+                     f"({summary['animation_error']})\n")
+
+
+def _commit(out, files, summary):
+    """summary.json (strict JSON, listing ``files``) last, then everything into place."""
+    summary["files"] = files
+    out.write_json("summary.json", summary)
+    out.commit(summary_name="summary.json")
+
+
 def plot_formation_run(out_dir, res: FormationRunResult, name="formation.png"):
     """Every path in three views (top x1-x2, side x1-x3, front x2-x3; x3 down drawn up)
     with the places in the formation at the end, and the formation error (log scale)."""
@@ -88,36 +126,19 @@ def write_formation_outputs(res: FormationRunResult, out_dir, plots=True, meshca
             files.append(name)
         summary = summarize_formation(res)
         if plots and len(res.t) >= 2:
-            try:
-                for p in plot_formation_run(out.staging, res):
-                    out.adopt(Path(p).name)
-                    files.append(Path(p).name)
-            except Exception as e:  # noqa: BLE001 - a figure is not worth the run's data
-                summary["plot_error"] = f"{type(e).__name__}: {_first_line(e)}"
-                stream.write(f"se3drake: formation.png not drawn ({summary['plot_error']})\n")
+            _draw_figures(out, files, summary, stream,
+                          lambda d: plot_formation_run(d, res), "formation.png")
         if meshcat:
             ok = np.all(np.isfinite(res.x), axis=(1, 2)) & np.all(
                 np.isfinite(res.R), axis=(1, 2, 3)) & np.all(np.isfinite(res.u[:, :, 0]),
                                                              axis=1)
-            if ok.sum() >= 2:
-                sc = res.scenario
-                try:
-                    write_formation_animation(
-                        out.staging / "animation.html", res.t[ok], res.x[ok], res.R[ok],
-                        thrust=res.u[ok, :, 0], title=sc.name,
-                        hover_thrust=[m.vehicle.mass * m.vehicle.gravity
-                                      for m in sc.vehicles])
-                    out.adopt("animation.html")
-                    files.append("animation.html")
-                except Exception as e:  # noqa: BLE001
-                    summary["animation_error"] = f"{type(e).__name__}: {_first_line(e)}"
-                    stream.write(f"se3drake: animation.html not written "
-                                 f"({summary['animation_error']})\n")
-            else:
-                summary["animation_error"] = "fewer than two finite logged samples"
-        summary["files"] = files
-        out.write_json("summary.json", summary)
-        out.commit(summary_name="summary.json")
+            sc = res.scenario
+            _draw_animation(out, files, summary, stream, ok, lambda path: (
+                write_formation_animation(
+                    path, res.t[ok], res.x[ok], res.R[ok], thrust=res.u[ok, :, 0],
+                    title=sc.name,
+                    hover_thrust=[m.vehicle.mass * m.vehicle.gravity for m in sc.vehicles])))
+        _commit(out, files, summary)
     finally:
         out.discard()
     return summary
@@ -142,35 +163,15 @@ def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, f
         summary = summarize_path(res)
         files = ["trajectory.csv", "summary.json"]
         if plots and len(res.t) >= 2:
-            try:
-                for p in plot_path_run(out.staging, res):
-                    out.adopt(Path(p).name)
-                    files.append(Path(p).name)
-            except Exception as e:  # noqa: BLE001 - a figure is not worth the run's data
-                summary["plot_error"] = f"{type(e).__name__}: {_first_line(e)}"
-                stream.write(f"se3drake: path_following.png not drawn "
-                             f"({summary['plot_error']})\n")
+            _draw_figures(out, files, summary, stream, lambda d: plot_path_run(d, res),
+                          "path_following.png")
         if meshcat:
             ok = np.all(np.isfinite(X[:, 0:9]), axis=1) & np.isfinite(res.u[:, 0])
-            if ok.sum() >= 2:
-                sc = res.scenario
-                try:
-                    write_animation(out.staging / "animation.html", res.t[ok], X[ok, 0:3],
-                                    R[ok], thrust=res.u[ok, 0], title=sc.name,
-                                    hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
-                    out.adopt("animation.html")
-                    files.append("animation.html")
-                except Exception as e:  # noqa: BLE001
-                    summary["animation_error"] = f"{type(e).__name__}: {_first_line(e)}"
-                    stream.write(f"se3drake: animation.html not written "
-                                 f"({summary['animation_error']})\n")
-            else:
-                summary["animation_error"] = "fewer than two finite logged samples"
-                stream.write("se3drake: animation.html not written (fewer than two finite "
-                             "logged samples)\n")
-        summary["files"] = files
-        out.write_json("summary.json", summary)
-        out.commit(summary_name="summary.json")
+            sc = res.scenario
+            _draw_animation(out, files, summary, stream, ok, lambda path: write_animation(
+                path, res.t[ok], X[ok, 0:3], R[ok], thrust=res.u[ok, 0], title=sc.name,
+                hover_thrust=sc.vehicle.mass * sc.vehicle.gravity))
+        _commit(out, files, summary)
     finally:
         out.discard()
     return summary

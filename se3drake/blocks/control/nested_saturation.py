@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from se3drake.core.checks import per_axis
 from se3drake.core.geometry import E3
 
 
@@ -79,7 +80,7 @@ def plus_scaled(a, k, b):
 def vertical_margin(name, M_vertical, max_abs_acceleration_per_axis, gravity, time=None):
     """Check ``max |a_d3| < g - M_3`` (condition (i) of Theorem 4.3.1 for a reference);
     raise ValueError saying by how much the reference exceeds the margin."""
-    a = _vec3(f"{name}.check_reference: max_abs_acceleration_per_axis",
+    a = per_axis(f"{name}.check_reference: max_abs_acceleration_per_axis",
               max_abs_acceleration_per_axis)
     if np.any(a < 0):
         raise ValueError(f"{name}.check_reference: max_abs_acceleration_per_axis must be "
@@ -94,15 +95,6 @@ def vertical_margin(name, M_vertical, max_abs_acceleration_per_axis, gravity, ti
             "(inf |T_d| = 0, condition (i) of Theorem 4.3.1) and the attitude extraction "
             "is undefined; slow the reference down or lower M_3")
     return margin - a[2]
-
-
-def _vec3(name, value):
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if a.size == 1:
-        a = np.repeat(a, 3)
-    if a.size != 3 or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be 3 finite numbers (one per axis), got {value!r}")
-    return a
 
 
 @dataclass
@@ -122,8 +114,8 @@ class NestedSaturation:
 
     def check(self, gravity):
         """Raise ValueError naming the violated condition of Section 5.1."""
-        M1, M2 = _vec3("NestedSaturation.M1", self.M1), _vec3("NestedSaturation.M2", self.M2)
-        K1, K2 = _vec3("NestedSaturation.K1", self.K1), _vec3("NestedSaturation.K2", self.K2)
+        M1, M2 = per_axis("NestedSaturation.M1", self.M1), per_axis("NestedSaturation.M2", self.M2)
+        K1, K2 = per_axis("NestedSaturation.K1", self.K1), per_axis("NestedSaturation.K2", self.K2)
         for name, a in (("M1", M1), ("M2", M2), ("K1", K1), ("K2", K2)):
             if np.any(a <= 0):
                 raise ValueError(f"NestedSaturation.{name} must be > 0 on every axis "

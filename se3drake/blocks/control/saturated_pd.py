@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from se3drake.blocks.control.nested_saturation import (
-    _vec3,
     minus,
     plus_scaled,
     tracking_terms,
     vertical_margin,
 )
+from se3drake.core.checks import per_axis
 from se3drake.core.geometry import E3
 
 
@@ -51,8 +51,8 @@ class SaturatedPD:
 
     def check(self, gravity):
         """Raise ValueError naming the violated condition."""
-        kx, kv, M = (_vec3("SaturatedPD.kx", self.kx), _vec3("SaturatedPD.kv", self.kv),
-                     _vec3("SaturatedPD.M", self.M))
+        kx, kv, M = (per_axis("SaturatedPD.kx", self.kx), per_axis("SaturatedPD.kv", self.kv),
+                     per_axis("SaturatedPD.M", self.M))
         for name, a in (("kx", kx), ("kv", kv), ("M", M)):
             if np.any(a <= 0):
                 raise ValueError(f"SaturatedPD.{name} must be > 0 on every axis, got {a.tolist()}")

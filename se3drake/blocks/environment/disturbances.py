@@ -27,6 +27,7 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.estimation.sensors import add_uniform_noise
+from se3drake.core.checks import vector3
 from se3drake.core.scalar import both, select
 
 
@@ -59,16 +60,6 @@ class RandomWrench:
         return np.array([self.force * c] * 3 + [self.torque * c] * 3)
 
 
-def _vector3(name, value):
-    try:
-        a = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"WrenchPulse.{name} must be 3 finite numbers, got {value!r}") from None
-    if a.size != 3 or not np.all(np.isfinite(a)):
-        raise ValueError(f"WrenchPulse.{name} must be 3 finite numbers, got {value!r}")
-    return a
-
-
 @dataclass
 class WrenchPulse:
     """A constant wrench during ``[start, start + duration)``, zero otherwise.
@@ -88,8 +79,8 @@ class WrenchPulse:
     duration: float = 1.0
 
     def check(self):
-        _vector3("force", self.force)
-        _vector3("torque", self.torque)
+        vector3("WrenchPulse", "force", self.force)
+        vector3("WrenchPulse", "torque", self.torque)
         for name, low, strict in (("start", 0.0, False), ("duration", 0.0, True)):
             value = getattr(self, name)
             try:
@@ -108,7 +99,7 @@ class WrenchPulse:
 
     def wrench(self):
         """The wrench while the pulse acts (6,): (force in I, torque in B)."""
-        return np.concatenate([_vector3("force", self.force), _vector3("torque", self.torque)])
+        return np.concatenate([vector3("WrenchPulse", "force", self.force), vector3("WrenchPulse", "torque", self.torque)])
 
     def active(self, t):
         """``start <= t < end``: a bool for float and AutoDiffXd t, a symbolic Formula

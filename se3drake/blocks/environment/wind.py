@@ -106,8 +106,8 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from se3drake.core.checks import vector3
 from se3drake.core.scalar import select
-
 
 #: feet per metre (exact: 1 ft = 0.3048 m).
 FEET_PER_METRE = 1.0 / 0.3048
@@ -122,16 +122,6 @@ MAX_PERIOD_FRACTION = 0.05
 
 
 GUST_SHAPES = ("linear", "cosine")
-
-
-def _vector3(owner, name, value):
-    try:
-        a = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be 3 finite numbers, got {value!r}") from None
-    if a.size != 3 or not np.all(np.isfinite(a)):
-        raise ValueError(f"{owner}.{name} must be 3 finite numbers, got {value!r}")
-    return a
 
 
 def _number(owner, name, value, minimum=None, strict=False, maximum=None):
@@ -179,7 +169,7 @@ class ConstantWind:
     velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
     def check(self):
-        _vector3("ConstantWind", "velocity", self.velocity)
+        vector3("ConstantWind", "velocity", self.velocity)
         return self
 
     def velocity_at(self, t):
@@ -223,8 +213,8 @@ class GustWind:
     shape: str = "linear"
 
     def check(self):
-        _vector3("GustWind", "base", self.base)
-        _vector3("GustWind", "gust", self.gust)
+        vector3("GustWind", "base", self.base)
+        vector3("GustWind", "gust", self.gust)
         _number("GustWind", "onset", self.onset)
         _number("GustWind", "rise_time", self.rise_time, minimum=0.0)
         if self.shape not in GUST_SHAPES:
@@ -293,7 +283,7 @@ class DrydenWind:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
             raise ValueError(f"DrydenWind.seed must be an integer, got {self.seed!r}")
         if self.intensity is not None:
-            s = _vector3("DrydenWind", "intensity", self.intensity)
+            s = vector3("DrydenWind", "intensity", self.intensity)
             if np.any(s < 0):
                 raise ValueError(f"DrydenWind.intensity must be >= 0, got {self.intensity!r}")
         if self.turbulent():

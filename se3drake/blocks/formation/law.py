@@ -162,21 +162,16 @@ from typing import Optional
 import numpy as np
 
 from se3drake.blocks.control.attitude_stabilizer import MAGNITUDE_THRUST
-from se3drake.blocks.control.nested_saturation import NestedSaturation, minus, plus_scaled
+from se3drake.blocks.control.nested_saturation import (
+    NestedSaturation,
+    minus,
+    plus_scaled,
+)
 from se3drake.blocks.formation.graph import Graph
+from se3drake.core.checks import per_axis
 from se3drake.core.geometry import E3, STANDARD_GRAVITY
 
-
 # -- the law --------------------------------------------------------------------------
-
-def _vec3(name, value):
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if a.size == 1:
-        a = np.repeat(a, 3)
-    if a.size != 3 or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be 3 finite numbers (one per axis), got {value!r}")
-    return a
-
 
 def ren_condition(lam, kp, kd):
     """True when ``s^2 + kd lam s + kp lam`` is Hurwitz (module doc):
@@ -224,7 +219,7 @@ class FormationLaw:
         n = g.n
         arrays = {}
         for name in ("M1", "M2", "K1", "K2"):
-            a = _vec3(f"FormationLaw.{name}", getattr(self, name))
+            a = per_axis(f"FormationLaw.{name}", getattr(self, name))
             if np.any(a <= 0):
                 raise ValueError(f"FormationLaw.{name} must be > 0 on every axis "
                                  f"(Section 5.1), got {a.tolist()}")
@@ -242,7 +237,7 @@ class FormationLaw:
                              f"{self.gravity!r}") from None
         if not (np.isfinite(gravity) and gravity > 0):
             raise ValueError(f"FormationLaw.gravity must be > 0, got {self.gravity!r}")
-        acc = _vec3("FormationLaw.max_reference_acceleration", self.max_reference_acceleration)
+        acc = per_axis("FormationLaw.max_reference_acceleration", self.max_reference_acceleration)
         if np.any(acc < 0):
             raise ValueError(f"FormationLaw.max_reference_acceleration must be >= 0 (peak "
                              f"|a_d,j| per axis), got {acc.tolist()}")
@@ -266,7 +261,7 @@ class FormationLaw:
             if P.shape != (n, 3) or not np.all(np.isfinite(P)):
                 raise ValueError(f"FormationLaw.offsets must be one finite 3-vector per "
                                  f"vehicle (shape ({n}, 3)), got shape {P.shape}")
-        xd = _vec3("FormationLaw.reference_point", self.reference_point)
+        xd = per_axis("FormationLaw.reference_point", self.reference_point)
         self._P, self._xd = P, xd
         self._arrays = (M1, M2, K1, K2)
         kp, kd = K1, K2 + K1 / K2
@@ -299,7 +294,7 @@ class FormationLaw:
         import copy
         other = copy.copy(self)
         other.max_reference_acceleration = list(
-            _vec3("max_abs_acceleration_per_axis", max_abs_acceleration_per_axis))
+            per_axis("max_abs_acceleration_per_axis", max_abs_acceleration_per_axis))
         return other.check()
 
     @property

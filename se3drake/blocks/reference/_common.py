@@ -71,16 +71,6 @@ def _cos(x):
     return sym.cos(x) if isinstance(x, sym.Expression) else np.cos(x)
 
 
-def _vec3(owner, name, value):
-    try:
-        a = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be 3 finite numbers, got {value!r}") from None
-    if a.size != 3 or not np.all(np.isfinite(a)):
-        raise ValueError(f"{owner}.{name} must be 3 finite numbers, got {value!r}")
-    return a
-
-
 def _finite(owner, name, value, positive=False, nonnegative=False):
     try:
         v = float(value)

@@ -88,10 +88,9 @@ from se3drake.blocks.reference._common import (
     _first_time,
     _sin,
     _time,
-    _vec3,
 )
+from se3drake.core.checks import vector3
 from se3drake.core.limits import limit
-
 
 POSITION, VELOCITY, ACCELERATION, JERK, SNAP = (slice(0, 3), slice(3, 6), slice(6, 9),
                                                 slice(9, 12), slice(12, 15))
@@ -129,7 +128,7 @@ def _circle_peak(r, w, theta0):
 
 
 def _check_circle(owner, law):
-    center = _vec3(owner, "center", law.center)
+    center = vector3(owner, "center", law.center)
     r = _finite(owner, "radius", law.radius, positive=True)
     period = _finite(owner, "period", law.period, nonnegative=True)
     if period == 0.0:
@@ -259,7 +258,7 @@ class FigureEight:
 
     def check(self):
         o = "FigureEight"
-        self._p = (_vec3(o, "center", self.center), _finite(o, "a", self.a, positive=True),
+        self._p = (vector3(o, "center", self.center), _finite(o, "a", self.a, positive=True),
                    _finite(o, "b", self.b, positive=True),
                    2.0 * math.pi / _finite(o, "period", self.period, positive=True),
                    _finite(o, "yaw", self.yaw))
@@ -301,7 +300,7 @@ class Hover:
     yaw: float = 0.0
 
     def check(self):
-        self._vals = list(_vec3("Hover", "position", self.position)) + [0.0] * 12 + [
+        self._vals = list(vector3("Hover", "position", self.position)) + [0.0] * 12 + [
             _finite("Hover", "yaw", self.yaw), 0.0, 0.0]
         return self
 

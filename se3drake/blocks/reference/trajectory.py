@@ -9,10 +9,9 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.blocks.reference._common import _vec3
 from se3drake.blocks.reference.analytic import POSITION, VELOCITY, Hover
+from se3drake.core.checks import vector3
 from se3drake.core.geometry import STANDARD_GRAVITY
-
 
 #: size of the ``reference`` output.
 REFERENCE_SIZE = 18
@@ -32,7 +31,7 @@ def _outer_levels(law):
     name = type(law).__name__
     for field_name in ("M2", "M"):
         if hasattr(law, field_name):
-            return field_name, _vec3(name, field_name, getattr(law, field_name))
+            return field_name, vector3(name, field_name, getattr(law, field_name))
     raise TypeError(f"check_thrust_margin: {name} has neither check_reference() nor "
                     "saturation levels M2 / M to compare the reference with")
 

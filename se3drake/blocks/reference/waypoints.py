@@ -18,10 +18,10 @@ from se3drake.blocks.reference._common import (
     _is_float,
     _time,
     _value,
-    _vec3,
 )
 from se3drake.blocks.reference.analytic import YAW, _check_reachable
 from se3drake.blocks.reference.trajectory import REFERENCE_SIZE
+from se3drake.core.checks import vector3
 from se3drake.core.limits import check_magnitude
 
 
@@ -109,7 +109,7 @@ class Waypoints:
                              f"{self.points!r}") from None
         if npts < 2:
             raise ValueError(f"{o}.points needs at least 2 waypoints, got {npts}")
-        P = np.array([_vec3(o, f"points[{i}]", p) for i, p in enumerate(self.points)])
+        P = np.array([vector3(o, f"points[{i}]", p) for i, p in enumerate(self.points)])
         for i, p in enumerate(P):
             check_magnitude(p, f"{o}.points[{i}]")
         if isinstance(self.degree, (bool, str)) or int(self.degree) != self.degree:

@@ -400,7 +400,7 @@ def _same_results(a, b):
 
 
 def report(out="analysis/montecarlo.md", samples=200, seed=1, workers=2, duration=25.0,
-           serial_samples=20, memory_samples=40, stream=sys.stderr) -> Dict[str, Any]:
+           serial_samples=20, memory_samples=40, stream=None) -> Dict[str, Any]:
     """Run the Monte Carlo studies and write ``out`` (+ ``.json`` and per-run folders).
 
     For each of :data:`REPORT_RUNS`: ``samples`` samples with ``workers`` processes
@@ -410,6 +410,7 @@ def report(out="analysis/montecarlo.md", samples=200, seed=1, workers=2, duratio
     Then :func:`~se3drake.studies.montecarlo_comparisons.unwinding_comparison` and
     :func:`~se3drake.studies.montecarlo_comparisons.memory_comparison`.
     """
+    stream = sys.stderr if stream is None else stream   # resolved per call
     import datetime
     import platform
     t_start = time.perf_counter()

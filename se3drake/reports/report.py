@@ -58,7 +58,8 @@ def linearizable_diagrams():
     return [p for p in shipped_diagrams() if linearizable(load_scenario(p)) is None]
 
 
-def stability_reports(out_dir=ANALYSIS, stream=sys.stderr):
+def stability_reports(out_dir=ANALYSIS, stream=None):
+    stream = sys.stderr if stream is None else stream   # resolved per call
     out_dir = Path(out_dir)
     rows, skipped = [], []
     for p in shipped_diagrams():
@@ -114,9 +115,10 @@ SCALE_GAINS = {"fig6_3_coaxial_hil": ("tracker.K3", (0.25, 0.5, 1.0, 2.0, 4.0)),
                "fig6_3_coaxial_self_consistent": ("tracker.K3", (0.25, 0.5, 1.0, 2.0))}
 
 
-def delay_margin_reports(out_dir=ANALYSIS, stream=sys.stderr, simulate=True):
+def delay_margin_reports(out_dir=ANALYSIS, stream=None, simulate=True):
     """``se3drake delay-margin`` for every shipped diagram with a sample-and-hold:
     ``analysis/delay_margin/<name>/`` and the summary ``analysis/delay_margin.md``."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     out_dir = Path(out_dir)
     rows = []
     for p in delay_margin_diagrams():
@@ -182,7 +184,8 @@ def _relative(path) -> str:
         return str(path)
 
 
-def comparisons(out_dir=ANALYSIS, stream=sys.stderr):
+def comparisons(out_dir=ANALYSIS, stream=None):
+    stream = sys.stderr if stream is None else stream   # resolved per call
     for name, files in COMPARISONS.items():
         paths = [f"diagrams/compare/{f}.yaml" for f in files]
         stream.write(f"report: compare {name}\n")
@@ -196,10 +199,11 @@ def comparisons(out_dir=ANALYSIS, stream=sys.stderr):
                          + f" --out analysis/compare/{name}")
 
 
-def tracking_vs_path(out_dir=ANALYSIS, stream=sys.stderr):
+def tracking_vs_path(out_dir=ANALYSIS, stream=None):
     """``analysis/tracking_vs_path.md`` (written with ``atomic_write_text``) and
     ``analysis/figures/tracking_vs_path*.png``: the study of
     :mod:`se3drake.studies.tracking_vs_path`; returns it."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     stream.write("report: tracking versus path following\n")
     return report(Path(out_dir) / "tracking_vs_path.md", stream=stream)
 

@@ -24,8 +24,9 @@ from se3drake.scenarios.path import load_path_scenario
 CHAPTER3 = [("fig3_4_path_circle_alpha3", 3.0, 5.25), ("fig3_5_path_circle_alpha15", 15.0, 66.45)]
 
 
-def chapter3(figures_dir=None, stream=sys.stderr):
+def chapter3(figures_dir=None, stream=None):
     """Section 3.3's two cases (Figures 3.4-3.5): markdown lines."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     rows = []
     for name, alpha, thesis_tilt in CHAPTER3:
         stream.write(f"reproduce: {name}\n")

@@ -34,8 +34,9 @@ def _oscillations(res, threshold=0.05):
     return n
 
 
-def chapter5(figures_dir=None, stream=sys.stderr):
+def chapter5(figures_dir=None, stream=None):
     """Run Section 5.4's four cases and the gain studies; return (markdown lines, data)."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     rows, data = [], {}
     for name, label in CHAPTER5:
         stream.write(f"reproduce: {name}\n")
@@ -191,11 +192,12 @@ def _estimate_errors(res):
     return ang, berr, t_1e2
 
 
-def section_5_4_estimation(exact, figures_dir=None, stream=sys.stderr):
+def section_5_4_estimation(exact, figures_dir=None, stream=None):
     """Section 5.4's disturbed runs and Section 5.4.3's filter runs (markdown lines, data).
 
     ``exact``: the chapter-5 data of the exact-measurement cases (for the comparison).
     """
+    stream = sys.stderr if stream is None else stream   # resolved per call
     data, rows = {}, []
     for name, ref, label in SECTION_5_4_ESTIMATION:
         stream.write(f"reproduce: {name}\n")

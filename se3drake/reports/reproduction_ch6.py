@@ -102,8 +102,9 @@ def _chapter6_margins():
             ""]
 
 
-def chapter6(figures_dir=None, stream=sys.stderr):
+def chapter6(figures_dir=None, stream=None):
     """Section 6.3's hardware-in-the-loop run against ours: markdown lines."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     meas, runs = {}, {}
     for name in CHAPTER6 + (QUASI_STEADY,):
         stream.write(f"reproduce: {name}\n")

@@ -356,11 +356,12 @@ def plot_record(study: Dict[str, Any], wind_path, mass_path):
         _save(fig, path)
 
 
-def report(out=DEFAULT_OUT, workers: int = 2, stream=sys.stderr, settings=None,
+def report(out=DEFAULT_OUT, workers: int = 2, stream=None, settings=None,
            json_out=None) -> Dict[str, Any]:
     """Run the record's study and write ``out`` (markdown) and the figures in
     ``figures/`` beside it (``se3drake report``'s step); with ``json_out``, also the
     study's numbers as strict JSON there.  Returns the study."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     out = Path(out)
     study = record_study(workers=workers, stream=stream, settings=settings)
     figs = out.parent / "figures"

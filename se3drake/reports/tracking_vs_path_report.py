@@ -348,8 +348,9 @@ def write_report(rep, out=DEFAULT_OUT):
     return [out] + paths
 
 
-def report(out=DEFAULT_OUT, settings=None, stream=sys.stderr):
+def report(out=DEFAULT_OUT, settings=None, stream=None):
     """Run the study and write it (``se3drake report``'s step); returns the study."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     rep = study(settings, stream=stream)
     write_report(rep, out)
     return rep

@@ -408,8 +408,9 @@ def delay_margin_formation(sc, max_delay=None, simulate=True, step=None):
 # -- Monte Carlo ----------------------------------------------------------------------------
 
 def montecarlo_formation(sc, samples, seed=0, duration=None, backend=None,
-                         max_wall_time=None, stream=sys.stderr, progress=False):
+                         max_wall_time=None, stream=None, progress=False):
     """Convergence of the formation from uniformly random attitudes (module doc)."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     import time
 
     graph, law = validate_formation(sc, duration=duration)

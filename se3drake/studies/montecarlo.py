@@ -295,7 +295,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
                    workers: Optional[int] = None, duration: Optional[float] = None,
                    position_range=DEFAULT_POSITION_RANGE, velocity_range=DEFAULT_VELOCITY_RANGE,
                    rate_range=DEFAULT_RATE_RANGE, chunksize: Optional[int] = None,
-                   progress: Optional[bool] = None, stream=sys.stderr,
+                   progress: Optional[bool] = None, stream=None,
                    max_steps: int = MAX_STEPS, mp_context=None,
                    scenario_file: Optional[str] = None,
                    initial_conditions: Optional[List[Dict[str, Any]]] = None,
@@ -340,6 +340,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
         The dict written to ``montecarlo.json`` (see
         :func:`se3drake.reports.montecarlo_report.write_report`).
     """
+    stream = sys.stderr if stream is None else stream   # resolved per call
     if backend is not None:
         scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
             scenario.simulation, backend=check_backend(backend)))

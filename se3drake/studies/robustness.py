@@ -486,7 +486,7 @@ def run_robustness(scenario: Scenario, spec: RobustnessSpec, samples: int, seed:
                    workers: Optional[int] = None, executor=None,
                    duration: Optional[float] = None, random_attitude: bool = False,
                    backend: Optional[str] = None, max_wall_time: Optional[float] = None,
-                   partial: bool = False, progress: Optional[bool] = None, stream=sys.stderr,
+                   partial: bool = False, progress: Optional[bool] = None, stream=None,
                    scenario_file: Optional[str] = None,
                    initial_conditions: Optional[List[Dict[str, Any]]] = None,
                    chunksize: Optional[int] = None, mp_context=None,
@@ -497,6 +497,7 @@ def run_robustness(scenario: Scenario, spec: RobustnessSpec, samples: int, seed:
     and ``parameters``) instead of the drawn ones (the report's sweeps).  The other
     arguments are :func:`~se3drake.studies.montecarlo.run_montecarlo`'s.
     """
+    stream = sys.stderr if stream is None else stream   # resolved per call
     if backend is not None:
         scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
             scenario.simulation, backend=check_backend(backend)))

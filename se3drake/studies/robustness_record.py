@@ -143,8 +143,9 @@ def equilibrium_diagnostic(sc: Scenario, spec: RobustnessSpec, parameters: Dict[
             "thrust_angle_rad": float(math.acos(max(-1.0, min(1.0, c))))}
 
 
-def record_study(workers: int = 2, stream=sys.stderr, settings=None) -> Dict[str, Any]:
+def record_study(workers: int = 2, stream=None, settings=None) -> Dict[str, Any]:
     """Run the record's sweeps, holding checks and diagnostics (module doc)."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     from concurrent.futures import ProcessPoolExecutor
 
     st = dict(RECORD, **(settings or {}))

@@ -39,7 +39,7 @@ def _key(d):
 
 def sweep(scenario: Scenario, spec: RobustnessSpec, chains: List[SweepChain], *,
           points: int = 3, duration: Optional[float] = None, workers: int = 2,
-          executor=None, backend: Optional[str] = None, stream=sys.stderr,
+          executor=None, backend: Optional[str] = None, stream=None,
           label: str = "") -> Dict[str, Any]:
     """Find, for each chain, the smallest d whose run fails (module doc's criterion).
 
@@ -56,6 +56,7 @@ def sweep(scenario: Scenario, spec: RobustnessSpec, chains: List[SweepChain], *,
     nominal``), ``converged_up_to`` and ``first_failure`` (parameter values), their
     midpoint ``threshold``, and every run (``evaluations``, by parameter value).
     """
+    stream = sys.stderr if stream is None else stream   # resolved per call
     import time as _time
     t0 = _time.perf_counter()
     T = float(scenario.simulation.duration if duration is None else duration)

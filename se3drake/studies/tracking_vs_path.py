@@ -191,8 +191,9 @@ def check_same_start(path_scenario, tracking_scenario):
                              f"{np.asarray(a).tolist()} vs {np.asarray(b).tolist()}")
 
 
-def run_all(settings: StudySettings, path_scenario, tracking_scenario, stream=sys.stderr):
+def run_all(settings: StudySettings, path_scenario, tracking_scenario, stream=None):
     """The six runs of the study, as Series keyed as :data:`RUNS`."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     st = settings.check()
     circle = circle_of(path_scenario, tracking_scenario)
     check_same_start(path_scenario, tracking_scenario)
@@ -222,10 +223,11 @@ def run_all(settings: StudySettings, path_scenario, tracking_scenario, stream=sy
     return circle, runs
 
 
-def study(settings: Optional[StudySettings] = None, root=ROOT, stream=sys.stderr) -> dict:
+def study(settings: Optional[StudySettings] = None, root=ROOT, stream=None) -> dict:
     """Run the study and measure it: a dict with ``settings``, ``circle``, ``files``,
     ``runs`` (the Series), ``nominal``, ``pulse`` and ``on_path`` (rows of metrics, keyed
     by run) and ``findings`` (sentences computed from those numbers)."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     st = (StudySettings() if settings is None else settings).check()
     psc, tsc = load_files(root)
     circle, runs = run_all(st, psc, tsc, stream=stream)
@@ -257,7 +259,7 @@ def study(settings: Optional[StudySettings] = None, root=ROOT, stream=sys.stderr
     return rep
 
 
-def accuracy_check(st: StudySettings, psc, tsc, circle, runs, stream=sys.stderr) -> dict:
+def accuracy_check(st: StudySettings, psc, tsc, circle, runs, stream=None) -> dict:
     """Runs again with the integrator's accuracy ``st.accuracy_factor`` times tighter, to
     tell integration error (it shrinks with the accuracy) from a property of the loop.
 
@@ -265,6 +267,7 @@ def accuracy_check(st: StudySettings, psc, tsc, circle, runs, stream=sys.stderr)
     circle for t >= pulse_start) and ``path_on_path`` (started on the path: the largest
     distance to the circle over the run), each at both accuracies (``value_m``,
     ``tight_value_m``)."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     stream.write("tracking_vs_path: accuracy check\n")
     T, be = float(st.duration), st.backend
 

@@ -156,10 +156,11 @@ def _check_ended(s: Series, stream):
 
 
 def tracking_series(key, scenario, circle, duration, backend="compiled", pulse=None,
-                    initial=None, stream=sys.stderr) -> Series:
+                    initial=None, stream=None) -> Series:
     """Run the tracking scenario (``se3drake.run.simulate.run``, partial) with an optional
     pulse in ``scenario.disturbance`` and an optional initial state ``initial`` =
     (x, v, R, Omega); returns its Series."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     sc = copy.deepcopy(scenario)
     sc.disturbance = pulse
     if initial is not None:
@@ -188,10 +189,11 @@ def _path_from_result(key, res, circle, pulse, stream) -> Series:
 
 
 def path_series(key, path_scenario, circle, duration, backend="compiled", pulse=None,
-                chi0=None, stream=sys.stderr) -> Series:
+                chi0=None, stream=None) -> Series:
     """Run the path-following scenario: without a pulse through
     :func:`se3drake.run.path_run.run_path_scenario` (partial; ``chi0`` the 14-vector
     initial state, default the file's); with one through :func:`run_path_with_disturbance`."""
+    stream = sys.stderr if stream is None else stream   # resolved per call
     sc = copy.deepcopy(path_scenario)
     if chi0 is not None:
         _set_path_initial(sc, chi0)

@@ -39,6 +39,7 @@ from se3drake.run.simulate import RunResult, run
 from se3drake.run.summary import summarize
 from se3drake.scenarios.formation import (FormationScenario, FormationScenarioError,
                                           load_formation, validate_formation)
+from se3drake.scenarios import library
 from se3drake.scenarios.kinds import scenario_kind
 from se3drake.scenarios.path import (PathScenario, PathScenarioError, bound_warning,
                                      build_law, dump_path_scenario, load_path_scenario,
@@ -371,6 +372,9 @@ def kind_named(name: str) -> ScenarioKind:
 
 
 def load_any(path, duration: Optional[float] = None):
-    """Any kind of scenario file, loaded and validated: (kind, scenario)."""
+    """Any kind of scenario file, loaded and validated: (kind, scenario).  ``path`` is a
+    file, or a shipped scenario's name (:func:`se3drake.scenarios.library.resolve`)."""
+    path = library.resolve(path)
+    library.check_found(path)
     kind = kind_of_file(path)
     return kind, kind.load(path, duration=duration)

@@ -71,7 +71,8 @@ def _position(scenario, verb):
 
 def load_scenario(path=None):
     """Any kind of scenario file (position loop, path following, formation), loaded and
-    validated; None: the embedded default (thesis Figure 5.2)."""
+    validated: a path, or a shipped scenario's name (``"thesis/fig5_6_quaternion_upside_down"``,
+    ``se3drake scenarios`` lists them); None: the embedded default (thesis Figure 5.2)."""
     return load_any(path)[1]
 
 

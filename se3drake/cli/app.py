@@ -1,16 +1,21 @@
 """The ``se3drake`` command line.
 
-    se3drake simulate [SCENARIO.yaml] [--out DIR] [--duration S] [--meshcat] [--no-plots]
-    se3drake linearize [SCENARIO.yaml] [--out DIR]
-    se3drake delay-margin SCENARIO.yaml [--out DIR] [--scale-gains NAME=f1,f2,...]
+    se3drake simulate [SCENARIO] [--out DIR] [--duration S] [--meshcat] [--no-plots]
+    se3drake linearize [SCENARIO] [--out DIR]
+    se3drake delay-margin SCENARIO [--out DIR] [--scale-gains NAME=f1,f2,...]
                           [--max-delay S] [--no-simulate]
-    se3drake compare A.yaml B.yaml ... [--out DIR]
+    se3drake compare A B ... [--out DIR]
     se3drake reproduce [--out analysis/thesis_reproduction.md]
     se3drake benchmark [--out analysis/benchmarks.md]
-    se3drake montecarlo SCENARIO.yaml --samples N [--seed S] [--workers W] [--out DIR] ...
-    se3drake show-scenario [SCENARIO.yaml]
+    se3drake montecarlo SCENARIO --samples N [--seed S] [--workers W] [--out DIR] ...
+    se3drake robustness SCENARIO --vary NAME=a,b ... [--out DIR]
+    se3drake report [--out analysis] [--quick]
+    se3drake scenarios
+    se3drake show-scenario [SCENARIO]
 
-With no scenario, ``simulate`` runs the embedded default (thesis Figure 5.2).
+A SCENARIO is a YAML file or the name of a shipped one (se3drake scenarios lists them:
+thesis/fig5_2_rotation_upside_down, tracking/circle_r10_v3, ...).  With no scenario,
+simulate runs the embedded default (thesis Figure 5.2).
 """
 
 import argparse
@@ -51,6 +56,19 @@ def _common(parser, out=None, budget=False):
                             "simulation.max_wall_time)")
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version  # deferred: --version only
+    try:
+        return version("se3drake")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+#: the help of a verb's scenario argument.
+SCENARIO_HELP = ("a scenario YAML file or a shipped scenario's name (se3drake scenarios "
+                 "lists them)")
+
+
 def _debug(args) -> bool:
     return bool(getattr(args, "debug", False)) or os.environ.get("SE3DRAKE_DEBUG", "") \
         not in ("", "0")
@@ -64,6 +82,7 @@ def main(argv=None):
     # `se3drake --help` and a bad option answer at once.
     from se3drake.cli import verbs  # deferred: the verbs' layers, loaded on use
     try:
+        verbs.resolve_names(args)
         return getattr(verbs, args.func)(args)
     except InputError as e:
         if _debug(args):
@@ -95,13 +114,17 @@ def main(argv=None):
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="se3drake", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="se3drake", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Motion control of thrust-propelled rigid bodies in SE(3) on Drake "
+        "(Roza, 2012).\n\n" + __doc__.split("\n\n", 2)[2].strip())
+    p.add_argument("--version", action="version", version=f"se3drake {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="run a scenario and write trajectory.csv, "
                        "summary.json and plots")
     s.add_argument("scenario", nargs="?", default=None,
-                   help="scenario YAML (default: the embedded thesis Figure 5.2 case)")
+                   help=SCENARIO_HELP + " (default: the embedded thesis Figure 5.2 case)")
     _common(s, out="out", budget=True)
     s.add_argument("--duration", type=float, default=None, help="simulated time (s)")
     s.add_argument("--meshcat", action="store_true",
@@ -113,14 +136,15 @@ def _parser():
 
     lz = sub.add_parser("linearize", help="eigenvalue stability report at hover, reduced "
                         "to the tangent space of the state manifold")
-    lz.add_argument("scenario", nargs="?", default=None)
+    lz.add_argument("scenario", nargs="?", default=None,
+                    help=SCENARIO_HELP + " (default: the embedded thesis Figure 5.2 case)")
     _common(lz, out="out")
     lz.set_defaults(func="_cmd_linearize")
 
     dmg = sub.add_parser("delay-margin", help="sampled-data loop with a delayed "
                          "sample-and-hold: exact discretisation, largest stable delay")
-    dmg.add_argument("scenario", help="scenario YAML with sample_and_hold: {period, delay, "
-                     "channels}")
+    dmg.add_argument("scenario", help=SCENARIO_HELP + ", with sample_and_hold: {period, "
+                     "delay, channels}")
     _common(dmg, out="out/delay_margin")
     dmg.add_argument("--scale-gains", default=None, metavar="NAME=f1,f2,...",
                      help="a gain's dotted scenario field (tracker.KR, translational.K1, "
@@ -133,9 +157,13 @@ def _parser():
 
     c = sub.add_parser("compare", help="run scenarios from the same initial condition and "
                        "tabulate settling, errors, tilt and control effort")
-    c.add_argument("scenarios", nargs="+")
+    c.add_argument("scenarios", nargs="+", metavar="scenario",
+                   help="two or more scenario YAML files or shipped names; the first gives "
+                   "the initial condition unless --own-initial")
     _common(c, out="out/compare", budget=True)
-    c.add_argument("--duration", type=float, default=None)
+    c.add_argument("--duration", type=float, default=None,
+                   help="simulated time of every run (s; default: each file's "
+                   "simulation.duration)")
     c.add_argument("--own-initial", action="store_true",
                    help="keep each file's initial condition (default: the first file's)")
     _backend_option(c)
@@ -144,7 +172,9 @@ def _parser():
     r = sub.add_parser("reproduce", help="regenerate analysis/thesis_reproduction.md")
     r.add_argument("--out", default=None,
                    help="the report (a relative path is relative to the current folder; "
-                   "default: analysis/thesis_reproduction.md of the checkout)")
+                   "default: analysis/thesis_reproduction.md of the checkout, or of the "
+                   "current folder for an installed package); its figures go to "
+                   "figures/ beside it")
     r.add_argument("--force", action="store_true",
                    help="replace --out even if se3drake did not write it")
     _common(r)
@@ -154,7 +184,8 @@ def _parser():
                        "analysis/benchmarks.md")
     b.add_argument("--out", default=None,
                    help="the report (a relative path is relative to the current folder; "
-                   "default: analysis/benchmarks.md of the checkout)")
+                   "default: analysis/benchmarks.md of the checkout, or of the current "
+                   "folder for an installed package)")
     b.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     b.add_argument("--force", action="store_true",
                    help="replace --out even if se3drake did not write it")
@@ -163,7 +194,7 @@ def _parser():
 
     mc = sub.add_parser("montecarlo", help="almost-global stability by Monte Carlo: random "
                         "initial states, convergence fraction, replayable failures")
-    mc.add_argument("scenario", help="scenario YAML (its initial state is ignored)")
+    mc.add_argument("scenario", help=SCENARIO_HELP + " (its initial state is ignored)")
     mc.add_argument("--samples", type=int, required=True, help="number of initial states")
     mc.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     mc.add_argument("--workers", type=int, default=None,
@@ -193,11 +224,21 @@ def _parser():
                         "(stability of every diagram, comparisons, reproduction, Monte Carlo)")
     rp.add_argument("--quick", action="store_true",
                     help="skip the Monte Carlo and robustness studies")
+    rp.add_argument("--out", default=None,
+                    help="the folder of the reports (a relative path is relative to the "
+                    "current folder; default: analysis/ of the checkout, or ./analysis "
+                    "for an installed package)")
     _common(rp)
     rp.set_defaults(func="_cmd_report")
 
+    ls = sub.add_parser("scenarios", help="list the shipped scenarios and vehicle files "
+                        "by name, with their descriptions")
+    _common(ls)
+    ls.set_defaults(func="_cmd_scenarios")
+
     v = sub.add_parser("show-scenario", help="print a scenario with all defaults filled in")
-    v.add_argument("scenario", nargs="?", default=None)
+    v.add_argument("scenario", nargs="?", default=None,
+                   help=SCENARIO_HELP + " (default: the embedded thesis Figure 5.2 case)")
     _common(v)
     v.set_defaults(func="_cmd_show")
 

@@ -26,7 +26,21 @@ from se3drake.reports.report import main as report
 from se3drake.reports.reproduction import main as reproduce
 from se3drake.reports.stability_report import write_report as write_stability_report
 from se3drake.run.tables import output_dir
+from se3drake.scenarios import library
 from se3drake.studies.compare import compare
+
+
+def resolve_names(args):
+    """A verb's scenario arguments, each a file or a shipped name
+    (:func:`se3drake.scenarios.library.resolve`); InputError naming one that is
+    neither, with the shipped names close to it."""
+    if getattr(args, "scenario", None) is not None:
+        args.scenario = library.resolve(args.scenario)
+        library.check_found(args.scenario)
+    if getattr(args, "scenarios", None):
+        args.scenarios = [library.resolve(s) for s in args.scenarios]
+        for s in args.scenarios:
+            library.check_found(s)
 
 
 def check_options(args):
@@ -120,16 +134,28 @@ def _cmd_show(args):
     return 0
 
 
+def _cmd_scenarios(args):
+    rows = library.entries()
+    width = max(len(e.name) for e in rows)
+    for kind, title in (("scenario", "Scenarios"), ("vehicle", "Vehicle files "
+                        "(vehicle: NAME in a scenario, e.g. vehicle: crazyflie)")):
+        print(f"{title}:")
+        for e in rows:
+            if e.kind == kind:
+                name = e.name.split("/", 1)[1] if kind == "vehicle" else e.name
+                print(f"  {name:<{width}}  {e.description}")
+        print()
+    print("Run one by name: se3drake simulate thesis/fig5_6_quaternion_upside_down; "
+          "copy one: se3drake show-scenario NAME > mine.yaml")
+    return 0
+
+
 def _cmd_reproduce(args):
     return reproduce(args.out, force=args.force)
 
 
 def _cmd_report(args):
-    if checkout_root() is None:      # the reports of record and diagrams/ are a checkout's
-        raise InputError("report: regenerates analysis/ of a source checkout, and se3drake "
-                         "runs from an installed package; run it from a checkout (pip "
-                         "install -e .) or use simulate/compare/linearize with --out")
-    return report(quick=args.quick)
+    return report(quick=args.quick, out=args.out)
 
 
 def _cmd_benchmark(args):

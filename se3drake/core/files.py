@@ -1,5 +1,10 @@
-"""Where files live: the package folder, the repository checkout, the diagrams and analysis
-folders, and the report-path helpers the report writers use.
+"""Where files live: the package folder, the repository checkout, the scenario library
+(``diagrams/`` of the checkout, installed as ``se3drake/library``), the analysis folder,
+and the report-path helpers the report writers use.
+
+The scenario library has one source, ``diagrams/`` at the top of the repository;
+``pyproject.toml`` maps it into the wheel as the data package ``se3drake.library``, so
+an installed package reads the same files under ``site-packages/se3drake/library``.
 """
 
 from __future__ import annotations
@@ -18,10 +23,47 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The checkout root, as the reports name it.
 ROOT = REPO_ROOT
-#: The scenario and vehicle files of the repository.
-DIAGRAMS = REPO_ROOT / "diagrams"
-#: Where the committed analysis reports are written.
+
+
+def _is_checkout(root: Path) -> bool:
+    return (root / "pyproject.toml").is_file() and (root / "diagrams").is_dir()
+
+
+#: The shipped scenario and vehicle files: ``diagrams/`` of the checkout the package
+#: runs from, else the copy installed with the package (``se3drake/library``).
+DIAGRAMS = REPO_ROOT / "diagrams" if _is_checkout(REPO_ROOT) else PACKAGE_DIR / "library"
+#: Where the committed analysis reports are written (a checkout's ``analysis/``; an
+#: installed package has none: :func:`analysis_dir` gives the folder a verb writes).
 ANALYSIS = REPO_ROOT / "analysis"
+
+
+def shipped(rel) -> Path:
+    """A shipped file by its path in the repository (``diagrams/thesis/x.yaml``) or in
+    the library (``thesis/x.yaml``), wherever the library is."""
+    parts = Path(rel).parts
+    if parts and parts[0] == "diagrams":
+        parts = parts[1:]
+    return DIAGRAMS.joinpath(*parts)
+
+
+def shipped_name(path) -> str:
+    """How the reports name a shipped file: its path in the repository
+    (``diagrams/thesis/x.yaml``), the same from a checkout or an install."""
+    p = Path(path).resolve()
+    try:
+        return "diagrams/" + p.relative_to(DIAGRAMS.resolve()).as_posix()
+    except ValueError:
+        return Path(path).as_posix()
+
+
+def analysis_dir(out=None) -> Path:
+    """The folder ``se3drake report`` writes: ``out`` if given (relative to the current
+    folder), else the checkout's ``analysis/``, else ``./analysis`` for an installed
+    package (never a folder inside the installed package)."""
+    if out is not None:
+        return Path(os.path.abspath(out))
+    root = checkout_root()
+    return root / "analysis" if root is not None else Path.cwd() / "analysis"
 
 
 #: the first lines of every single-file report the tool writes contain this.

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from se3drake.core.files import ANALYSIS, ROOT
+from se3drake.core.files import analysis_dir, shipped
 from se3drake.core.outputs import atomic_write_text, strict_json
 from se3drake.reports.formation_analysis_report import mc_markdown, plot_delay
 from se3drake.reports.run_outputs import write_formation_outputs
@@ -31,7 +31,7 @@ from se3drake.studies.formation_analysis import (
 )
 
 
-DIAGRAMS = ROOT / "diagrams" / "formation"
+DIAGRAMS = shipped("formation")
 
 
 FILES = ("triangle_leader_follower", "square_consensus", "line_with_link_delay")
@@ -47,7 +47,7 @@ def _fmt(x, spec=".3g"):
 def formations_report(quick=False, out=None):
     """Regenerate analysis/formations.md (and its figures and per-formation outputs);
     returns the path."""
-    out = Path(out) if out is not None else ANALYSIS / "formations.md"
+    out = Path(out) if out is not None else analysis_dir() / "formations.md"
     figs = out.parent / "figures"
     runs_dir = out.parent / "formations"
     figs.mkdir(parents=True, exist_ok=True)

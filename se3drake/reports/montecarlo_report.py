@@ -30,7 +30,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from se3drake.core.files import ROOT
+from se3drake.core.files import shipped
 from se3drake.core.outputs import OutputDir, atomic_write_text, prepare, strict_json
 from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario
 from se3drake.studies.montecarlo import run_montecarlo
@@ -351,7 +351,7 @@ def rotation_damping_markdown(sc: Scenario, run: Dict[str, Any], heading="##", n
     J, A, KOmega, zeta = d["J"], d["A"], d["KOmega"], d["zeta"]
     a0, a1, z1 = d["angle_travelled_rad"], d["angle_travelled_rad_stiff"], d["stiff_zeta"]
     an = run["angle_travelled_rad"]
-    qt = load_scenario(ROOT / REPORT_RUNS[1][1]).tracker
+    qt = load_scenario(shipped(REPORT_RUNS[1][1])).tracker
     return [f"{heading} Note on the rotation loop's angle travelled", "",
             f"The rotation-matrix loop travels a median {an['median']:.2f} rad although no "
             "attitude is more than π from hover: its attitude error oscillates. (5.3) "
@@ -423,7 +423,7 @@ def report(out="analysis/montecarlo.md", samples=200, seed=1, workers=2, duratio
     sections = []
     full: Dict[str, Dict[str, Any]] = {}
     for label, rel, with_serial in REPORT_RUNS:
-        sc = load_scenario(ROOT / rel)
+        sc = load_scenario(shipped(rel))
         stream.write(f"montecarlo report: {label} ({rel}), {samples} samples, "
                      f"{workers} workers, {duration:g} s\n")
         res = run_montecarlo(sc, samples, seed, workers=workers, duration=duration,
@@ -479,13 +479,13 @@ def report(out="analysis/montecarlo.md", samples=200, seed=1, workers=2, duratio
 
     stream.write("montecarlo report: unwinding comparison\n")
     unw_file = "diagrams/thesis/fig5_5_quaternion_upright.yaml"
-    unw = unwinding_comparison(load_scenario(ROOT / unw_file))
+    unw = unwinding_comparison(load_scenario(shipped(unw_file)))
     data["unwinding"] = _strip(unw)
     plot_unwinding(unw, base_dir / "unwinding.png")
 
     stream.write(f"montecarlo report: memory, {memory_samples} samples reusing one diagram "
                  "vs rebuilding it for each\n")
-    mem = memory_comparison(load_scenario(ROOT / REPORT_RUNS[0][1]), samples=memory_samples,
+    mem = memory_comparison(load_scenario(shipped(REPORT_RUNS[0][1])), samples=memory_samples,
                             duration=1.0, seed=seed)
     data["memory"] = mem
     total = time.perf_counter() - t_start
@@ -541,7 +541,7 @@ def report(out="analysis/montecarlo.md", samples=200, seed=1, workers=2, duratio
     lines += unwinding_markdown(unw, heading="##")
     lines += [f"![unwinding]({base_dir.name}/unwinding.png)", ""]
     lines += paired_markdown(paired, heading="###")
-    lines += rotation_damping_markdown(load_scenario(ROOT / REPORT_RUNS[0][1]),
+    lines += rotation_damping_markdown(load_scenario(shipped(REPORT_RUNS[0][1])),
                                        runs["rotation"], heading="##", run_seed=seed,
                                        run_duration=duration)
     ru, rb = mem["reuse"], mem["rebuild"]

@@ -20,7 +20,9 @@ of the machine, so it is run on its own.
 import sys
 from pathlib import Path
 
-from se3drake.core.files import ANALYSIS, ROOT
+from se3drake.core.errors import InputError
+from se3drake.core.files import DIAGRAMS, analysis_dir, checkout_root, shipped, shipped_name
+from se3drake.core.outputs import check_out_path
 from se3drake.reports.compare_report import write_comparison
 from se3drake.reports.delay_margin_report import write_report as delay_margin_report_write_report
 from se3drake.reports.formation_report import formations_report
@@ -49,7 +51,7 @@ def shipped_diagrams():
     scenarios, which have a top-level ``path:`` key, and formations, with a top-level
     ``vehicles:`` list, are different schemas, and the vehicle files of
     diagrams/vehicles are parameter sets, not scenarios)."""
-    return sorted(p for p in (ROOT / "diagrams").rglob("*.yaml")
+    return sorted(p for p in DIAGRAMS.rglob("*.yaml")
                   if not is_vehicle_file(p)
                   and scenario_kind(read_scenario_text(p)) == "position")
 
@@ -58,9 +60,9 @@ def linearizable_diagrams():
     return [p for p in shipped_diagrams() if linearizable(load_scenario(p)) is None]
 
 
-def stability_reports(out_dir=ANALYSIS, stream=None):
+def stability_reports(out_dir=None, stream=None):
     stream = sys.stderr if stream is None else stream   # resolved per call
-    out_dir = Path(out_dir)
+    out_dir = analysis_dir(out_dir)
     rows, skipped = [], []
     for p in shipped_diagrams():
         sc = load_scenario(p)
@@ -68,7 +70,7 @@ def stability_reports(out_dir=ANALYSIS, stream=None):
         if why is not None:
             skipped.append((p, why))
             continue
-        stream.write(f"report: linearize {p.relative_to(ROOT)}\n")
+        stream.write(f"report: linearize {shipped_name(p)}\n")
         r = linearize_scenario(sc)
         write_report(r, out_dir / "stability" / sc.name)
         rows.append((p, r))
@@ -91,13 +93,13 @@ def stability_reports(out_dir=ANALYSIS, stream=None):
         tc = r["slowest_time_constant_s"]
         dev = r["prediction_max_deviation"]
         lines.append(
-            f"| [`{p.relative_to(ROOT)}`](stability/{r['scenario']}/stability.md) | "
+            f"| [`{shipped_name(p)}`](stability/{r['scenario']}/stability.md) | "
             f"{_verdict(r)} | {r['spectral_abscissa']:.4g} | "
             f"{'—' if tc is None else f'{tc:.3g}'} | {len(r['eigenvalues'])} | "
             f"{len(r['spurious_eigenvalues'])} | {'—' if dev is None else f'{dev:.1e}'} |")
     if skipped:
         lines += ["", "Not analysed:", ""]
-        lines += [f"* `{p.relative_to(ROOT)}`: {why}" for p, why in skipped]
+        lines += [f"* `{shipped_name(p)}`: {why}" for p, why in skipped]
     (out_dir / "stability.md").write_text("\n".join(lines) + "\n")
     return rows
 
@@ -115,15 +117,15 @@ SCALE_GAINS = {"fig6_3_coaxial_hil": ("tracker.K3", (0.25, 0.5, 1.0, 2.0, 4.0)),
                "fig6_3_coaxial_self_consistent": ("tracker.K3", (0.25, 0.5, 1.0, 2.0))}
 
 
-def delay_margin_reports(out_dir=ANALYSIS, stream=None, simulate=True):
+def delay_margin_reports(out_dir=None, stream=None, simulate=True):
     """``se3drake delay-margin`` for every shipped diagram with a sample-and-hold:
     ``analysis/delay_margin/<name>/`` and the summary ``analysis/delay_margin.md``."""
     stream = sys.stderr if stream is None else stream   # resolved per call
-    out_dir = Path(out_dir)
+    out_dir = analysis_dir(out_dir)
     rows = []
     for p in delay_margin_diagrams():
         sc = load_scenario(p)
-        stream.write(f"report: delay-margin {p.relative_to(ROOT)}\n")
+        stream.write(f"report: delay-margin {shipped_name(p)}\n")
         try:
             rep = delay_margin_report(sc, scale_gains=SCALE_GAINS.get(sc.name),
                                       simulate=simulate)
@@ -145,7 +147,7 @@ def delay_margin_reports(out_dir=ANALYSIS, stream=None, simulate=True):
              "spectral radius at d | at d | stable again later | simulation agrees |",
              "|---|---|---|---|---|---|---|---|---|"]
     for p, sc, rep, err in rows:
-        name = f"`{p.relative_to(ROOT)}`"
+        name = f"`{shipped_name(p)}`"
         if rep is None:
             lines.append(f"| {name} | — | — | — | not analysed: {err} | — | — | — | — |")
             continue
@@ -179,44 +181,73 @@ def _relative(path) -> str:
     """``path`` relative to the checkout when it is inside it (reports name no machine's
     folders)."""
     try:
-        return Path(path).resolve().relative_to(ROOT.resolve()).as_posix()
+        Path(path).resolve().relative_to(DIAGRAMS.resolve())
     except ValueError:
         return str(path)
+    return shipped_name(path)
 
 
-def comparisons(out_dir=ANALYSIS, stream=None):
+def comparisons(out_dir=None, stream=None):
     stream = sys.stderr if stream is None else stream   # resolved per call
     for name, files in COMPARISONS.items():
         paths = [f"diagrams/compare/{f}.yaml" for f in files]
         stream.write(f"report: compare {name}\n")
-        rows, runs, first = compare([ROOT / p for p in paths])
+        rows, runs, first = compare([shipped(p) for p in paths])
         for r in rows:          # the report of record names the files as the command does
             for key in ("file", "start_and_goal_from"):
                 if r.get(key):
                     r[key] = _relative(r[key])
-        write_comparison(rows, runs, first, Path(out_dir) / "compare" / name,
+        write_comparison(rows, runs, first, analysis_dir(out_dir) / "compare" / name,
                          command="se3drake compare " + " ".join(paths)
                          + f" --out analysis/compare/{name}")
 
 
-def tracking_vs_path(out_dir=ANALYSIS, stream=None):
+def tracking_vs_path(out_dir=None, stream=None):
     """``analysis/tracking_vs_path.md`` (written with ``atomic_write_text``) and
     ``analysis/figures/tracking_vs_path*.png``: the study of
     :mod:`se3drake.studies.tracking_vs_path`; returns it."""
     stream = sys.stderr if stream is None else stream   # resolved per call
     stream.write("report: tracking versus path following\n")
-    return report(Path(out_dir) / "tracking_vs_path.md", stream=stream)
+    return report(analysis_dir(out_dir) / "tracking_vs_path.md", stream=stream)
 
 
-def main(quick=False):
-    stability_reports()
-    delay_margin_reports()
-    comparisons()
-    reproduce()
-    tracking_vs_path()
-    formations_report(quick=quick)
+#: the file that marks a folder ``se3drake report`` wrote (it writes into no other).
+MARKER = ".se3drake-report"
+
+
+def _check_folder(out: Path):
+    """InputError, before the work, unless ``out`` is new, empty, the checkout's
+    ``analysis/`` or a folder an earlier ``se3drake report`` wrote.  True for the
+    checkout's ``analysis/`` (the reports of record, whose folder needs no marker)."""
+    check_out_path(out, "--out")
+    root = checkout_root()
+    if root is not None and out.resolve() == (root / "analysis").resolve():
+        return True
+    if not out.exists():
+        return False
+    if not out.is_dir():
+        raise InputError(f"--out {out}: is a file, not a folder")
+    if (out / MARKER).is_file() or not any(out.iterdir()):
+        return False
+    raise InputError(f"--out {out}: the folder holds files se3drake report did not write; "
+                     "give a new or empty folder (the reports of record are many files)")
+
+
+def main(quick=False, out=None):
+    """Every report of record into ``out`` (None: the checkout's ``analysis/``, or
+    ``./analysis`` for an installed package; :func:`se3drake.core.files.analysis_dir`)."""
+    out = analysis_dir(out)
+    if not _check_folder(out):
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MARKER).write_text("se3drake report writes this folder\n")
+    stability_reports(out)
+    delay_margin_reports(out)
+    comparisons(out)
+    reproduce(out / "thesis_reproduction.md")
+    tracking_vs_path(out)
+    formations_report(quick=quick, out=out / "formations.md")
     if not quick:
-        montecarlo_report(str(ANALYSIS / "montecarlo.md"))
-        robustness_report(ANALYSIS / "robustness.md")
-    print(f"se3drake report: regenerated {ANALYSIS}")
+        montecarlo_report(str(out / "montecarlo.md"))
+        robustness_report(out / "robustness.md")
+    print(f"se3drake report: regenerated {out}")
     return 0

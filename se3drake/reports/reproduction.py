@@ -11,7 +11,7 @@ import platform
 import sys
 from pathlib import Path
 
-from se3drake.core.files import ROOT, check_report_file, report_path
+from se3drake.core.files import check_report_file, report_path, shipped
 from se3drake.core.outputs import atomic_write_text
 from se3drake.reports.reproduction_ch5 import chapter5, section_5_4_estimation
 from se3drake.reports.reproduction_ch6 import chapter6
@@ -30,7 +30,7 @@ def chapter3(figures_dir=None, stream=None):
     rows = []
     for name, alpha, thesis_tilt in CHAPTER3:
         stream.write(f"reproduce: {name}\n")
-        sc = load_path_scenario(ROOT / THESIS / f"{name}.yaml")
+        sc = load_path_scenario(shipped(f"{THESIS}/{name}.yaml"))
         res = run_path_scenario(sc, stream=stream)
         s = summarize_path(res)
         if figures_dir is not None:

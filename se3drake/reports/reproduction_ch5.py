@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from se3drake.core.files import ROOT
+from se3drake.core.files import shipped
 from se3drake.core.geometry import rotation_angle
 from se3drake.reports.reproduction_common import _figures_link, _fmt, _scenario_path
 from se3drake.run.simulate import run
@@ -201,7 +201,7 @@ def section_5_4_estimation(exact, figures_dir=None, stream=None):
     data, rows = {}, []
     for name, ref, label in SECTION_5_4_ESTIMATION:
         stream.write(f"reproduce: {name}\n")
-        sc = load_scenario(ROOT / ESTIMATION / f"{name}.yaml")
+        sc = load_scenario(shipped(f"{ESTIMATION}/{name}.yaml"))
         res = run(sc, progress=False)
         s = summarize(res)
         s.update(_late(res))

@@ -4,7 +4,7 @@ scenario paths, figure links and Drake's version.
 
 from pathlib import Path
 
-from se3drake.core.files import ROOT
+from se3drake.core.files import shipped
 
 
 THESIS = "diagrams/thesis"
@@ -21,7 +21,7 @@ def _fmt(v, nd=3):
 
 
 def _scenario_path(name):
-    return ROOT / THESIS / f"{name}.yaml"
+    return shipped(f"{THESIS}/{name}.yaml")
 
 
 def _figures_link(figures_dir) -> Path:

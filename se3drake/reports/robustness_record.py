@@ -14,7 +14,8 @@ from typing import Any, Dict, List
 import numpy as np
 
 from se3drake.core.outputs import atomic_write_text, strict_json
-from se3drake.reports.robustness_report import DEFAULT_OUT, FIGURES, _figure, _save
+from se3drake.core.files import analysis_dir
+from se3drake.reports.robustness_report import DEFAULT_NAME, FIGURES, _figure, _save
 from se3drake.studies.robustness_predictions import corrected_offset, steady_offset
 from se3drake.studies.robustness_record import _law_of, _scenario_of, record_study
 
@@ -356,13 +357,13 @@ def plot_record(study: Dict[str, Any], wind_path, mass_path):
         _save(fig, path)
 
 
-def report(out=DEFAULT_OUT, workers: int = 2, stream=None, settings=None,
+def report(out=None, workers: int = 2, stream=None, settings=None,
            json_out=None) -> Dict[str, Any]:
     """Run the record's study and write ``out`` (markdown) and the figures in
     ``figures/`` beside it (``se3drake report``'s step); with ``json_out``, also the
     study's numbers as strict JSON there.  Returns the study."""
     stream = sys.stderr if stream is None else stream   # resolved per call
-    out = Path(out)
+    out = analysis_dir() / DEFAULT_NAME if out is None else Path(out)
     study = record_study(workers=workers, stream=stream, settings=settings)
     figs = out.parent / "figures"
     plot_record(study, figs / FIGURES[0], figs / FIGURES[1])
@@ -380,7 +381,7 @@ def main(argv=None):
                                 "of record (analysis/robustness.md)")
     p.add_argument("--record", action="store_true",
                    help="run the sweeps and write analysis/robustness.md")
-    p.add_argument("--out", default=str(DEFAULT_OUT))
+    p.add_argument("--out", default=None)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None, metavar="FILE",
                    help="also write the study's numbers (strict JSON) to FILE")

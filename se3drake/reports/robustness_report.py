@@ -30,7 +30,7 @@ from typing import Any, Dict, List
 
 import numpy as np
 
-from se3drake.core.files import ROOT
+from se3drake.core.files import analysis_dir
 from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare, strict_json
 from se3drake.reports.montecarlo_report import write_failures
 from se3drake.scenarios.robustness import UNITS, RobustnessSpec
@@ -38,7 +38,8 @@ from se3drake.scenarios.tracking import Scenario
 from se3drake.studies.robustness import parameter_value, setup_for
 
 
-DEFAULT_OUT = ROOT / "analysis" / "robustness.md"
+#: the report of record, under :func:`se3drake.core.files.analysis_dir`.
+DEFAULT_NAME = "robustness.md"
 
 
 FIGURES = ("robustness_wind.png", "robustness_mass.png")

@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from se3drake.core.files import ROOT
+from se3drake.core.files import analysis_dir
 from se3drake.core.outputs import atomic_write_bytes, atomic_write_text
 from se3drake.studies.tracking_vs_path import COMMAND, RUNS, StudySettings, study
 from se3drake.studies.tracking_vs_path_findings import _m, _s
 
 
-DEFAULT_OUT = ROOT / "analysis" / "tracking_vs_path.md"
+#: the report of record, under :func:`se3drake.core.files.analysis_dir`.
+DEFAULT_NAME = "tracking_vs_path.md"
 
 
 FIGURES = ("tracking_vs_path.png", "tracking_vs_path_on_path.png")
@@ -336,9 +337,9 @@ def plot_on_path(rep, path):
     _save(fig, path)
 
 
-def write_report(rep, out=DEFAULT_OUT):
+def write_report(rep, out=None):
     """OUT (markdown) and figures/tracking_vs_path*.png beside it; returns the paths."""
-    out = Path(out)
+    out = analysis_dir() / DEFAULT_NAME if out is None else Path(out)
     figs = out.parent / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     paths = [figs / FIGURES[0], figs / FIGURES[1]]
@@ -348,7 +349,7 @@ def write_report(rep, out=DEFAULT_OUT):
     return [out] + paths
 
 
-def report(out=DEFAULT_OUT, settings=None, stream=None):
+def report(out=None, settings=None, stream=None):
     """Run the study and write it (``se3drake report``'s step); returns the study."""
     stream = sys.stderr if stream is None else stream   # resolved per call
     rep = study(settings, stream=stream)
@@ -360,12 +361,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m se3drake.reports.tracking_vs_path_report",
                                  description="Regenerate the tracking-versus-path-following "
                                              "report (analysis/tracking_vs_path.md).")
-    ap.add_argument("--out", default=str(DEFAULT_OUT), help="markdown file to write "
+    ap.add_argument("--out", default=None, help="markdown file to write "
                     "(figures go to figures/ beside it)")
     ap.add_argument("--backend", default="compiled", choices=("compiled", "diagram"))
     args = ap.parse_args(argv)
     rep = report(args.out, StudySettings(backend=args.backend))
-    print(f"{COMMAND}: wrote {args.out}")
+    print(f"{COMMAND}: wrote {args.out or analysis_dir() / DEFAULT_NAME}")
     for s in rep["findings"]:
         print(f"* {s}")
     return 0

@@ -15,7 +15,7 @@ import numpy as np
 
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.control.saturated_pd import SaturatedPD
-from se3drake.core.files import ROOT
+from se3drake.core.files import shipped
 from se3drake.run.simulate import build, configure_simulator, initialize_context
 from se3drake.scenarios.robustness import RobustnessSpec
 from se3drake.scenarios.tracking import Scenario, load_scenario
@@ -76,7 +76,7 @@ def record_loops():
     """[(label, file, scenario)] of :data:`LOOPS`."""
     out = []
     for label, rel, M in LOOPS:
-        sc = load_scenario(ROOT / rel)
+        sc = load_scenario(shipped(rel))
         if M is not None:
             sc = saturated_pd_twin(sc, M)
         out.append((label, rel, sc))

@@ -73,7 +73,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from se3drake.core.files import ROOT
+from se3drake.core.files import shipped
 from se3drake.core.geometry import euler_to_rotation
 from se3drake.scenarios.path import load_path_scenario
 from se3drake.scenarios.tracking import load_scenario
@@ -173,10 +173,11 @@ class StudySettings:
 
 # -- the study -------------------------------------------------------------------------
 
-def load_files(root=ROOT):
-    """(path-following scenario, tracking scenario) of the study's two files."""
-    return (load_path_scenario(Path(root) / PATH_FILE),
-            load_scenario(Path(root) / TRACKING_FILE))
+def load_files(root=None):
+    """(path-following scenario, tracking scenario) of the study's two files (under
+    ``root``; None: the shipped library)."""
+    where = shipped if root is None else (lambda rel: Path(root) / rel)
+    return load_path_scenario(where(PATH_FILE)), load_scenario(where(TRACKING_FILE))
 
 
 def check_same_start(path_scenario, tracking_scenario):
@@ -223,7 +224,7 @@ def run_all(settings: StudySettings, path_scenario, tracking_scenario, stream=No
     return circle, runs
 
 
-def study(settings: Optional[StudySettings] = None, root=ROOT, stream=None) -> dict:
+def study(settings: Optional[StudySettings] = None, root=None, stream=None) -> dict:
     """Run the study and measure it: a dict with ``settings``, ``circle``, ``files``,
     ``runs`` (the Series), ``nominal``, ``pulse`` and ``on_path`` (rows of metrics, keyed
     by run) and ``findings`` (sentences computed from those numbers)."""

@@ -8,6 +8,7 @@ JSON is strict.
 import json
 import os
 import signal
+import shutil
 import subprocess
 import sys
 import time
@@ -103,15 +104,21 @@ def test_killed_mid_run_or_mid_write_the_folder_is_consistent(tmp_path):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     subprocess.run([sys.executable, "-m", "se3drake", "simulate", "--duration", "1.0",
                     "--out", str(out)], check=True, capture_output=True, env=env, timeout=300)
-    seen = set()
-    for delay in (1.0, 3.0, 4.0, 5.0):
-        p = subprocess.Popen([sys.executable, "-m", "se3drake", "simulate", "--duration",
-                              "3.0", "--out", str(out)], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, env=env)
-        time.sleep(delay)
+    # the kills run side by side, each on its own copy of the folder (a kill at 1 s
+    # lands in start-up, at 3-5 s in the run or in the writing)
+    delays = (1.0, 3.0, 4.0, 5.0)
+    folders = [tmp_path / f"out{i}" for i in range(len(delays))]
+    for f in folders:
+        shutil.copytree(out, f, symlinks=True)
+    procs = [subprocess.Popen([sys.executable, "-m", "se3drake", "simulate", "--duration",
+                               "3.0", "--out", str(f)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, env=env) for f in folders]
+    t0 = time.monotonic()
+    for p, delay in zip(procs, delays):
+        time.sleep(max(0.0, t0 + delay - time.monotonic()))
         p.kill()
         p.wait(timeout=60)
-        seen.add(_check_consistent(out))
+    seen = {_check_consistent(f) for f in folders}
     assert seen <= {"complete", "no summary"}
 
 

@@ -200,6 +200,7 @@ def manifold_error(plant, st):
 
 
 @functools.lru_cache(maxsize=None)
+@functools.lru_cache(maxsize=None)   # the 1000 s runs serve two tests: run them once
 def drift_run(representation, duration, project=True, k_manifold=10.0):
     """Max manifold errors (sampled every 1 s) of a torque-free tumble with u1 = m g.
 
@@ -226,7 +227,7 @@ def drift_run(representation, duration, project=True, k_manifold=10.0):
         if representation == "quaternion":
             Q = plant.GetOutputPort("quaternion_state").Eval(pc)[0:4]
             worst_out = max(worst_out, abs(np.linalg.norm(Q) - 1.0))
-    return worst_out, worst_raw, st[-3:]
+    return worst_out, worst_raw, st[-3:].copy()
 
 
 def test_default_k_manifold_is_ten():

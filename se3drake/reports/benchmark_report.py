@@ -334,13 +334,14 @@ def main(out=None, quick=False, force=False) -> int:
     the current folder; None: ``analysis/benchmarks.md`` of the checkout).
 
     ``quick``: 2 s runs, one repeat, only the scenario's accuracy, a looser reference
-    (runge_kutta5 at 1e-10) without its self-check, short micro-benchmarks.
+    (runge_kutta5 at 1e-8) without its self-check, short micro-benchmarks, one Monte
+    Carlo worker, a 0.5 s profile.
     """
     t_start = time.perf_counter()
     duration = 2.0 if quick else 20.0
     repeats = 1 if quick else 3
     accuracies = None if quick else ACCURACIES
-    reference = ("runge_kutta5", 1e-10) if quick else REFERENCE
+    reference = ("runge_kutta5", 1e-8) if quick else REFERENCE
     reference_check = None if quick else REFERENCE_CHECK
     started = datetime.datetime.now().astimezone()
     load0 = _loadavg()
@@ -434,8 +435,9 @@ def main(out=None, quick=False, force=False) -> int:
     L.append("")
 
     prof_sc = load_thesis_scenario("fig5_2_rotation_upside_down")
-    tot, evals, top = profile_run(prof_sc, duration)
-    L.append(f"## Profile (cProfile over a {duration:g} s diagram run of Fig 5.2)")
+    prof_T = 0.5 if quick else duration
+    tot, evals, top = profile_run(prof_sc, prof_T)
+    L.append(f"## Profile (cProfile over a {prof_T:g} s diagram run of Fig 5.2)")
     L.append("")
     L.append(f"{evals} derivative evaluations in {tot:.2f} s under the profiler "
              f"({1e6 * tot / max(evals, 1):.0f} us per evaluation, inflated by the profiler). "

@@ -193,7 +193,7 @@ def montecarlo_rows(quick=False) -> List[Dict[str, Any]]:
     dur = 2.0 if quick else 20.0
     rows = []
     for backend, n in (("compiled", 8 if quick else 200), ("diagram", 2 if quick else 12)):
-        for workers in (1, 2):
+        for workers in ((1,) if quick else (1, 2)):
             t0 = time.perf_counter()
             res = run_montecarlo(sc, n, seed=1, workers=workers, duration=dur,
                                  progress=False, backend=backend)

@@ -6,9 +6,10 @@ study and writes what the verb of the same name writes (``write(folder)``).
 * :class:`CompareResult`, :class:`DelayMarginResult`, :class:`MonteCarloResult`,
   :class:`RobustnessResult`: the studies' dicts, written by their report writers.
 
-Every ``write`` prepares its folder with :func:`se3drake.core.outputs.prepare` (a folder
-holding files se3drake did not write is refused unless ``force=True``; only
-se3drake's own files are replaced) and returns the summary it wrote.
+Every ``write`` prepares its folder with :func:`se3drake.core.outputs.prepare` on behalf
+of its verb (a folder holding files se3drake did not write is refused unless
+``force=True``; only the verb's own earlier files are replaced or removed, another verb's
+are left in place) and returns the summary it wrote.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from se3drake.reports.delay_margin_report import write_report as write_delay_mar
 from se3drake.reports.montecarlo_report import write_report as write_montecarlo
 from se3drake.reports.robustness_report import write_report as write_robustness
 from se3drake.reports.stability_report import write_report as write_stability
+from se3drake.studies.montecarlo import REPLAYS
 
 
 def complex_array(pairs) -> Optional[np.ndarray]:
@@ -69,7 +71,7 @@ class SimulationResult:
         """Write what ``se3drake simulate`` writes (trajectory.csv, summary.json, the
         plots, with ``meshcat`` animation.html) into ``folder``; returns the summary.
         A loop built in Python writes trajectory.csv and summary.json."""
-        out = prepare(folder, force=force)
+        out = prepare(folder, force=force, verb="simulate")
         if self.kind != "loop":
             return kind_named(self.kind).write(self.raw, out, plots=plots, meshcat=meshcat)
         summary = dict(self.summary, files=["trajectory.csv", "summary.json"])
@@ -123,7 +125,8 @@ class LinearizationResult:
 
     def write(self, folder, *, force: bool = False) -> Dict[str, Any]:
         """stability.json, stability.md and pole_map.png, as ``se3drake linearize``."""
-        write_staged(prepare(folder, force=force), lambda d: write_stability(self.report, d),
+        write_staged(prepare(folder, force=force, verb="linearize"),
+                     lambda d: write_stability(self.report, d),
                      summary_name="stability.json")
         return self.report
 
@@ -140,7 +143,8 @@ class CompareResult:
 
     def write(self, folder, *, force: bool = False) -> List[Dict[str, Any]]:
         """comparison.json, comparison.md and comparison.png, as ``se3drake compare``."""
-        write_comparison(self.rows, self.runs, self.first, prepare(folder, force=force),
+        write_comparison(self.rows, self.runs, self.first,
+                         prepare(folder, force=force, verb="compare"),
                          command="se3drake compare " + " ".join(self.paths))
         return self.rows
 
@@ -160,7 +164,7 @@ class DelayMarginResult:
 
     def write(self, folder, *, force: bool = False) -> Dict[str, Any]:
         """delay_margin.json, delay_margin.md and the plots, as ``se3drake delay-margin``."""
-        write_staged(prepare(folder, force=force),
+        write_staged(prepare(folder, force=force, verb="delay-margin"),
                      lambda d: write_delay_margin(self.report, d),
                      summary_name="delay_margin.json")
         return self.report
@@ -181,7 +185,8 @@ class MonteCarloResult:
     def write(self, folder, *, force: bool = False) -> Dict[str, Any]:
         """montecarlo.json, montecarlo.md, histograms.png, failures/, as ``se3drake
         montecarlo``."""
-        write_montecarlo(self.data, prepare(folder, force=force), self.scenario,
+        write_montecarlo(self.data, prepare(folder, force=force, verb="montecarlo",
+                                             claims=(REPLAYS,)), self.scenario,
                          unwinding=self.unwinding)
         return self.data
 
@@ -201,7 +206,8 @@ class RobustnessResult:
     def write(self, folder, *, force: bool = False) -> Dict[str, Any]:
         """robustness.json, robustness.md, success.png, envelope.png, failures/, as
         ``se3drake robustness``."""
-        write_robustness(self.data, prepare(folder, force=force), self.scenario, self.spec)
+        write_robustness(self.data, prepare(folder, force=force, verb="robustness",
+                                             claims=(REPLAYS,)), self.scenario, self.spec)
         return self.data
 
 

@@ -49,7 +49,8 @@ def _common(parser, out=None, budget=False):
         parser.add_argument("--out", default=out, help=f"output directory (default: {out})")
         parser.add_argument("--force", action="store_true",
                             help="write into a folder that holds files se3drake did not "
-                            "write (only se3drake's own files are replaced)")
+                            "write (only se3drake's own files are replaced), or replace "
+                            "another verb's files under names this verb writes")
     if budget:
         parser.add_argument("--max-wall-time", type=float, default=None, metavar="S",
                             help="wall-clock budget per run (s; default: the scenario's "

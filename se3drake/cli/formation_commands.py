@@ -41,7 +41,7 @@ def montecarlo_command(args) -> int:
                              "Carlo draws every vehicle's attitude uniformly on SO(3) from "
                              "the file's positions, serially)")
     sc = load_formation(args.scenario)
-    out = prepare(args.out, force=args.force)
+    out = prepare(args.out, force=args.force, verb="montecarlo")
     rep = montecarlo_formation(sc, args.samples, args.seed, duration=args.duration,
                                backend=getattr(args, "backend", None),
                                max_wall_time=getattr(args, "max_wall_time", None),

@@ -43,7 +43,7 @@ from se3drake.run.simulate import check_backend
 from se3drake.run.summary import _hovers
 from se3drake.scenarios.tracking import load_scenario, validate
 from se3drake.scenarios.validation import check_positive, check_seed
-from se3drake.studies.montecarlo import run_montecarlo
+from se3drake.studies.montecarlo import REPLAYS, run_montecarlo
 from se3drake.studies.montecarlo_comparisons import unwinding_comparison
 from se3drake.studies.montecarlo_sampling import (
     DEFAULT_POSITION_RANGE,
@@ -156,7 +156,8 @@ def main(args) -> int:
                                      bool(getattr(args, "oversubscribe", False)))
     if notice:
         _say(notice)
-    out = prepare(args.out, force=bool(getattr(args, "force", False)))   # before the run
+    out = prepare(args.out, force=bool(getattr(args, "force", False)),   # before the run
+                  verb="montecarlo", claims=(REPLAYS,))
     T = duration if duration is not None else sc.simulation.duration
     max_wall_time = getattr(args, "max_wall_time", None)
     budget = max_wall_time if max_wall_time is not None else sc.simulation.max_wall_time

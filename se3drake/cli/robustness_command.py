@@ -40,6 +40,7 @@ from se3drake.reports.robustness_report import write_report
 from se3drake.run.simulate import check_backend
 from se3drake.scenarios.robustness import parse_vary, with_overrides
 from se3drake.scenarios.tracking import load_robustness, validate
+from se3drake.studies.montecarlo import REPLAYS
 from se3drake.studies.robustness import check_against, run_robustness
 
 #: the keys of ``robustness.json`` the command prints (stdout, JSON).
@@ -115,7 +116,8 @@ def main(args) -> int:
                                      bool(getattr(args, "oversubscribe", False)))
     if notice:
         _say(notice)
-    out = prepare(args.out, force=bool(getattr(args, "force", False)))   # before the run
+    out = prepare(args.out, force=bool(getattr(args, "force", False)),   # before the run
+                  verb="robustness", claims=(REPLAYS,))
     max_wall_time = getattr(args, "max_wall_time", None)
     varied = spec.varied()
     print(f"se3drake: robustness of {sc.name}, {samples} samples (seed {seed}), {T:g} s each, "

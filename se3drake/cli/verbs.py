@@ -58,7 +58,7 @@ def _cmd_simulate(args):
     check_options(args)
     kind = kind_of_file(args.scenario)
     sc = kind.load(args.scenario, duration=args.duration)
-    out = prepare(args.out, force=args.force)             # checked before the run
+    out = prepare(args.out, force=args.force, verb="simulate")   # checked before the run
     for w in kind.warnings(sc):
         _say("simulate", w)
     print(f"se3drake: {kind.describe(sc, args.duration)}", file=sys.stderr)
@@ -81,7 +81,7 @@ def _cmd_simulate(args):
 def _cmd_linearize(args):
     kind = kind_of_file(args.scenario)
     sc = kind.read(args.scenario)
-    out = prepare(args.out, force=args.force)
+    out = prepare(args.out, force=args.force, verb="linearize")
     report = kind.linearize(sc, args.scenario)
     write_staged(out, lambda d: write_stability_report(report, d), summary_name="stability.json")
     print(kind.linearize_text(report))
@@ -97,7 +97,7 @@ def _cmd_delay_margin(args):
     if args.max_delay is not None and not (math.isfinite(args.max_delay)
                                            and args.max_delay > 0):
         raise InputError(f"--max-delay must be a finite number > 0 (s), got {args.max_delay}")
-    out = prepare(args.out, force=args.force)
+    out = prepare(args.out, force=args.force, verb="delay-margin")
     rep = kind.delay_margin(sc, scale_gains=scale, max_delay=args.max_delay,
                             simulate=not args.no_simulate)
     write_staged(out, lambda d: kind.write_delay_margin(rep, d),
@@ -111,7 +111,7 @@ def _cmd_delay_margin(args):
 
 def _cmd_compare(args):
     check_options(args)
-    out = output_dir(args.out, force=args.force)
+    out = output_dir(args.out, force=args.force, verb="compare")
     rows, runs, first = compare(args.scenarios, own_initial=args.own_initial,
                                 duration=args.duration, backend=args.backend,
                                 max_wall_time=args.max_wall_time)

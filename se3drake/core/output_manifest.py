@@ -1,6 +1,14 @@
-"""The manifest of an output folder: which files a run wrote, the checks that keep a run
-from deleting files it did not write, and the pseudo filesystems an output folder must
-not be placed on.
+"""The manifest of an output folder: which files the tool wrote there and which verb wrote
+each, the checks that keep a run from deleting files it did not write, and the pseudo
+filesystems an output folder must not be placed on.
+
+The manifest is JSON: ``{"files": [name, ...], "verbs": {name: verb, ...}}``.  ``files``
+lists every file se3drake wrote in the folder (any verb); ``verbs`` names the verb that
+wrote each (``simulate``, ``linearize``, ``delay-margin``, ``compare``, ``montecarlo``,
+``robustness``).  A manifest written before ``verbs`` existed (only ``files``) was written
+by one verb, which replaced the whole folder: its entries are attributed to the verb whose
+summary it lists (:data:`LEGACY_SUMMARIES`), or, when it lists none or several of them,
+to :data:`UNKNOWN`, an owner any verb may replace and none removes.
 """
 
 from __future__ import annotations
@@ -9,7 +17,7 @@ import json
 import os
 import stat
 from pathlib import Path
-from typing import Iterable, List, Optional
+from typing import Dict, Iterable, List, Optional
 
 from se3drake.core.errors import InputError
 
@@ -19,6 +27,20 @@ MANIFEST = ".se3drake-files.json"
 
 
 _STAGING_PREFIX = ".se3drake-staging-"
+
+
+#: the owner of a file whose verb is not known (a manifest older than the ``verbs`` field
+#: that names no summary, or a file written by :func:`se3drake.core.outputs.prepare`
+#: without a verb): any verb may replace such a file, none removes it as stale (only
+#: a writer without a verb, whose own files they are).
+UNKNOWN = "unknown"
+
+
+#: the summary each verb writes last: how the files of a manifest without ``verbs`` (one
+#: verb's, the folder's writer then replaced everything) are attributed to their verb.
+LEGACY_SUMMARIES = {"summary.json": "simulate", "stability.json": "linearize",
+                    "delay_margin.json": "delay-margin", "comparison.json": "compare",
+                    "montecarlo.json": "montecarlo", "robustness.json": "robustness"}
 
 
 def _name_problem(name) -> Optional[str]:
@@ -70,42 +92,66 @@ def _entry_problem(folder: Path, name) -> Optional[str]:
 
 
 def _load_manifest(folder: Path):
-    """``(entries, why)``: the manifest's ``files`` list as it is (not checked), and why
-    the manifest cannot be used (None when it is absent or readable)."""
+    """``(entries, verbs, why)``: the manifest's ``files`` list as it is (not checked),
+    the verb of each entry that is a string (:func:`_entry_verbs`), and why the manifest
+    cannot be used (None when it is absent or readable)."""
     mf = Path(folder) / MANIFEST
     try:
         st = os.lstat(mf)
     except (FileNotFoundError, NotADirectoryError):
-        return [], None
+        return [], {}, None
     except OSError as e:
-        return [], f"cannot be read ({e.strerror})"
+        return [], {}, f"cannot be read ({e.strerror})"
     if stat.S_ISLNK(st.st_mode):
-        return [], "is a symlink, not a manifest se3drake wrote"
+        return [], {}, "is a symlink, not a manifest se3drake wrote"
     if not stat.S_ISREG(st.st_mode):
-        return [], "is not a regular file"
+        return [], {}, "is not a regular file"
     try:
         data = json.loads(mf.read_text(encoding="utf-8"))
     except OSError as e:
-        return [], f"cannot be read ({e.strerror})"
+        return [], {}, f"cannot be read ({e.strerror})"
     except ValueError:                  # JSONDecodeError, UnicodeDecodeError
-        return [], "is not valid JSON"
+        return [], {}, "is not valid JSON"
     if not isinstance(data, dict) or not isinstance(data.get("files"), list):
-        return [], 'has no "files" list'
-    return data["files"], None
+        return [], {}, 'has no "files" list'
+    verbs = data.get("verbs")
+    if verbs is not None and not (isinstance(verbs, dict) and all(
+            isinstance(k, str) and isinstance(v, str) and v for k, v in verbs.items())):
+        return [], {}, 'has a "verbs" field that is not a mapping of file names to verbs'
+    return data["files"], _entry_verbs(data["files"], verbs), None
+
+
+def _entry_verbs(entries, verbs: Optional[Dict[str, str]]) -> Dict[str, str]:
+    """{entry: the verb that wrote it} for the string entries: from ``verbs`` (an entry
+    it does not name is :data:`UNKNOWN`) or, for a manifest without it, the verb whose
+    summary the entries list (:data:`LEGACY_SUMMARIES`; none or several: UNKNOWN)."""
+    names = [n for n in entries if isinstance(n, str)]
+    if verbs is None:
+        found = {LEGACY_SUMMARIES[n] for n in names if n in LEGACY_SUMMARIES}
+        owner = found.pop() if len(found) == 1 else UNKNOWN
+        return {n: owner for n in names}
+    return {n: verbs.get(n, UNKNOWN) for n in names}
 
 
 def _read_manifest(folder: Path) -> List[str]:
     """The manifest's entries that the tool may replace or remove (plain relative paths
     of files under ``folder``, not through a symlink); any other entry is left out."""
-    entries, _ = _load_manifest(folder)
-    return [n for n in entries if _entry_problem(Path(folder), n) is None]
+    return list(_read_owners(folder))
+
+
+def _read_owners(folder: Path) -> Dict[str, str]:
+    """{entry: the verb that wrote it} for the manifest's entries that the tool may
+    replace or remove (as :func:`_read_manifest`), in the manifest's order."""
+    entries, verbs, _ = _load_manifest(folder)
+    return {n: verbs[n] for n in entries
+            if _entry_problem(Path(folder), n) is None and n != MANIFEST}
 
 
 def _check_manifest(folder: Path, option: str = "--out"):
     """``(own, why)``: the manifest's entries and why it cannot be used (corrupt: None
     when fine); InputError naming the manifest and the entry if an entry is not a plain
     relative path of a file under ``folder``."""
-    entries, why = _load_manifest(folder)
+    entries, _, why = _load_manifest(folder)
     for i, name in enumerate(entries):
         bad = _entry_problem(Path(folder), name)
         if bad is not None:

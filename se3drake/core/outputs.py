@@ -1,30 +1,45 @@
-"""Output folders that never lose a user's file and never mix two runs.
+"""Output folders that never lose a user's file, never mix two runs of a verb, and where
+no verb erases another verb's results.
 
-Every verb that writes files (``simulate``, ``compare``, ``linearize``,
-``delay-margin``, ``montecarlo``) goes through :class:`OutputDir`:
+Every verb that writes files (``simulate``, ``linearize``, ``delay-margin``, ``compare``,
+``montecarlo``, ``robustness``) goes through :class:`OutputDir`, on behalf of its name:
 
-* :func:`prepare` runs **before** the work: ``--out`` is created and checked
-  (not empty, not an existing file, not under a file, writable), so a bad
-  folder is an error in the first second, not after the simulation.
-* A folder the tool writes into holds a manifest, ``.se3drake-files.json``, the
-  list of files it wrote there.  A folder holding any other file is refused
-  (:class:`~se3drake.core.errors.InputError`, exit code 2) unless ``force=True``
-  (``--force``); even then only the tool's own file names are replaced and no
-  other file is touched.
+* :func:`prepare` runs **before** the work: ``--out`` is checked (not empty, not an
+  existing file, not under a file, can be created, writable), so a bad folder is an
+  error in the first second, not after the simulation.  A folder that did not exist is
+  created for the check and removed again; it is made when the first file is staged, so
+  a verb that refuses its input (or fails before it writes) leaves no ``--out`` folder.
+* A folder the tool writes into holds a manifest, ``.se3drake-files.json``, the list of
+  files it wrote there and, for each, the verb that wrote it.  A folder holding any
+  other file is refused (:class:`~se3drake.core.errors.InputError`, exit code 2) unless
+  ``force=True`` (``--force``); even then only the tool's own file names are replaced
+  and no other file is touched.
+* **One verb's files per verb.**  A verb replaces and removes only its own earlier files
+  (a rerun of ``simulate`` with ``--no-plots`` drops ``simulate``'s old plots) and leaves
+  every other verb's files in place, byte for byte: ``simulate`` then ``linearize`` into
+  ``out`` leaves the trajectory, summary and plots beside the stability report.  A file
+  another verb wrote under a name this verb must write (``montecarlo`` and
+  ``robustness`` both write ``failures/sample_*.yaml``) is refused, not replaced: before
+  the run when the verb declares the names up front (``claims``), else at the commit
+  (nothing written); ``--force`` lets the verb replace it, and it becomes that verb's.
+  A manifest older than the verbs (only ``files``) is attributed to the verb whose
+  summary it lists (``summary.json``: ``simulate``, ``stability.json``: ``linearize``,
+  ...), else to the owner ``unknown``, whose files any verb may replace and none
+  removes (:mod:`se3drake.core.output_manifest`).
 * The manifest is never trusted for paths: only plain relative paths of files under
   the folder (no ``..``, not absolute, no NUL, neither a symlink nor under one) are
   ever replaced or removed.  A manifest listing anything else is refused by
   :func:`prepare` (InputError naming the manifest and the entry); a manifest that is not
-  valid JSON counts as a file the tool did not write (``--force`` then removes nothing
-  it lists).  Nothing is written through a symlinked sub-folder, and an ``--out`` under
-  a kernel pseudo-filesystem (``/proc``, ``/sys``, ``/dev``) is refused.
+  valid JSON (or whose ``verbs`` is not a mapping of names to verbs) counts as a file
+  the tool did not write (``--force`` then removes nothing it lists).  Nothing is
+  written through a symlinked sub-folder, and an ``--out`` under a kernel
+  pseudo-filesystem (``/proc``, ``/sys``, ``/dev``) is refused.
 * Files are written to a staging folder inside ``--out`` and renamed into place
-  by :meth:`OutputDir.commit`: the previous run's summary goes first, the new
-  summary comes last, and files of the previous run that this run did not write
-  are removed (they are in the manifest, so the tool wrote them).  A folder
-  therefore holds either one complete run, with its summary, or (after a crash
-  mid-commit) files without a summary: never a new trajectory beside an old
-  summary.
+  by :meth:`OutputDir.commit`: the verb's previous summary goes first, the new
+  summary comes last, and the verb's files of its previous run that this run did not
+  write are removed (they are in the manifest as its own).  A folder therefore holds,
+  per verb, either one complete run, with its summary, or (after a crash mid-commit)
+  files without a summary: never a new trajectory beside an old summary.
 
 :func:`strict_json` writes JSON without ``NaN`` or ``Infinity``: a non-finite
 number becomes ``null`` and its key path is listed under ``"null_values"`` with
@@ -52,6 +67,8 @@ from se3drake.core.output_manifest import (
     _name_problem,
     _pseudo_filesystem,
     _read_manifest,
+    _read_owners,
+    UNKNOWN,
 )
 
 
@@ -135,27 +152,64 @@ def check_out_path(out, option="--out") -> Path:
 
 
 class OutputDir:
-    """An output folder checked before a run and written atomically after it.
+    """An output folder checked before a run and written atomically after it, on behalf
+    of one verb (``verb``: the files it commits are recorded in the manifest as that
+    verb's; see the module for the rule).
 
     Use::
 
-        out = prepare(args.out, force=args.force)     # before the work
+        out = prepare(args.out, force=args.force, verb="simulate")   # before the work
         ...
         out.write_text("trajectory.csv", text)         # staged
         out.path_for("plot.png")                        # a staged path to save into
         out.commit(summary_name="summary.json")         # rename into place, summary last
+
+    ``claims``: names (``a.csv``) or folder prefixes (``failures/``) the verb may write
+    whose exact names are known only after the run; another verb's files among them
+    are refused by :meth:`prepare`, before the work, unless ``force``.
     """
 
-    def __init__(self, path: Path, force: bool = False, option: str = "--out"):
+    def __init__(self, path: Path, force: bool = False, option: str = "--out",
+                 verb: Optional[str] = None, claims: Iterable[str] = ()):
         self.path = path
         self.force = force
         self.option = option
+        self.verb = verb or UNKNOWN
+        self.claims = tuple(claims)
         self._staging: Optional[Path] = None
         self._written: List[str] = []
+        self._created: List[Path] = []      # folders made for the staging, deepest first
+        self._committed = False
 
     # -- before the run ------------------------------------------------------------
     def prepare(self):
         p = check_out_path(self.path, self.option)
+        created = _missing_folders(p)
+        try:
+            self._check_writable(p)
+        finally:
+            # A folder made only for the check goes again: a verb that refuses its
+            # input, or fails before writing, leaves no --out folder behind.
+            _remove_empty(created)
+        if created:
+            return self                 # a new folder: nothing in it to check
+        own, corrupt = _check_manifest(p, self.option)    # InputError on a hostile entry
+        foreign = _foreign_files(p, own)
+        if corrupt is not None:         # not trusted: the folder holds foreign files
+            foreign = [f"{MANIFEST} ({corrupt})"] + [f for f in foreign if f != MANIFEST]
+        if foreign and not self.force:
+            shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+            raise InputError(
+                f"{self.option} {p}: the folder holds files se3drake did not write "
+                f"({shown}); choose another folder or pass --force (then only "
+                "se3drake's own files are replaced, nothing else is touched)")
+        if not self.force:
+            owners = _read_owners(p)
+            self._refuse_clashes(p, [n for n in owners if _claimed(n, self.claims)],
+                                 owners, "")
+        return self
+
+    def _check_writable(self, p: Path):
         try:
             p.mkdir(parents=True, exist_ok=True)
         except OSError as e:
@@ -170,22 +224,34 @@ class OutputDir:
         except OSError as e:
             raise InputError(f"{self.option} {p}: cannot write into the folder "
                              f"({e.strerror})") from e
-        own, corrupt = _check_manifest(p, self.option)    # InputError on a hostile entry
-        foreign = _foreign_files(p, own)
-        if corrupt is not None:         # not trusted: the folder holds foreign files
-            foreign = [f"{MANIFEST} ({corrupt})"] + [f for f in foreign if f != MANIFEST]
-        if foreign and not self.force:
-            shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
-            raise InputError(
-                f"{self.option} {p}: the folder holds files se3drake did not write "
-                f"({shown}); choose another folder or pass --force (then only "
-                "se3drake's own files are replaced, nothing else is touched)")
-        return self
+
+    def _refuse_clashes(self, p: Path, names, owners: Dict[str, str], when: str):
+        """InputError if one of ``names`` is another verb's file still in the folder
+        (UNKNOWN ones are free to replace); ``when`` is added to the message after
+        "results"."""
+        clash = [n for n in names if owners.get(n, self.verb) not in (self.verb, UNKNOWN)
+                 and os.path.lexists(p / n)]
+        if not clash:
+            return
+        by = sorted({owners[n] for n in clash})
+        shown = ", ".join(clash[:5]) + (", ..." if len(clash) > 5 else "")
+        raise InputError(
+            f"{self.option} {p}: the folder holds files {' and '.join(by)} wrote ({shown}) "
+            f"under names {self.verb} writes, and no verb replaces another verb's results"
+            f"{when}: choose another folder, or pass --force to let {self.verb} replace "
+            "them")
 
     # -- staging ---------------------------------------------------------------------
     @property
     def staging(self) -> Path:
         if self._staging is None:
+            missing = _missing_folders(self.path)
+            try:
+                self.path.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise InputError(f"{self.option} {self.path}: cannot create the folder "
+                                 f"({e.strerror})") from e
+            self._created = missing
             self._staging = Path(tempfile.mkdtemp(dir=self.path, prefix=_STAGING_PREFIX))
         return self._staging
 
@@ -230,15 +296,22 @@ class OutputDir:
     # -- commit ----------------------------------------------------------------------
     def commit(self, summary_name: Optional[str] = None, keep: Iterable[str] = ()):
         """Move the staged files into place: the old summary is removed first, the new
-        one is renamed last; the previous run's other files that this run did not write
-        are removed (unless listed in ``keep``); the manifest lists this run's files."""
-        old = _read_manifest(self.path)          # only the entries safe to touch
+        one is renamed last; this verb's earlier files that this run did not write are
+        removed (unless listed in ``keep``), every other verb's are left in place; the
+        manifest lists this run's files (as this verb's) and the other verbs' still
+        there.  A staged name that is another verb's file is refused (InputError,
+        nothing written) unless ``force``: then it is replaced and becomes this verb's.
+        Returns the files of this run (and ``keep``)."""
+        old = _read_owners(self.path)            # only the entries safe to touch
         for name in self._written:               # nothing written through a symlink
             why = _write_problem(self.path, name)
             if why is not None:
                 raise InputError(f"{self.option} {self.path}: cannot write {name}: {why}; "
                                  "nothing was written")
+        if not self.force:
+            self._refuse_clashes(self.path, self._written, old, "; nothing was written")
         if summary_name is not None and summary_name in old \
+                and (old[summary_name] == self.verb or summary_name in self._written) \
                 and os.path.lexists(self.path / summary_name):
             (self.path / summary_name).unlink()
         names = [n for n in self._written if n != summary_name]
@@ -247,25 +320,66 @@ class OutputDir:
             _make_parents(self.path, name, self.option)
             os.replace(self.staging / name, dst)
         keep = set(keep)
-        for name in old:
-            if name in self._written or name in keep or name == MANIFEST:
-                continue
+        for name, owner in old.items():
+            if name in self._written or name in keep or owner != self.verb:
+                continue                         # written now, kept, or another verb's
             stale = self.path / name
             if _entry_problem(self.path, name) is None and stale.is_file() \
                     and not stale.is_symlink():
                 stale.unlink()
-        files = list(self._written) + [k for k in keep if k not in self._written]
-        atomic_write_text(self.path / MANIFEST, json.dumps({"files": files}, indent=1) + "\n")
+        files = list(self._written) + sorted(k for k in keep if k not in self._written)
+        verbs = {n: (old.get(n, self.verb) if n in keep and n not in self._written
+                     else self.verb) for n in files}
+        for name, owner in old.items():          # the other verbs' files still there
+            if name not in verbs and owner != self.verb and _is_plain_file(self.path, name):
+                files.append(name)
+                verbs[name] = owner
+        atomic_write_text(self.path / MANIFEST,
+                          json.dumps({"files": files, "verbs": verbs}, indent=1) + "\n")
         if summary_name is not None and summary_name in self._written:
             os.replace(self.staging / summary_name, self.path / summary_name)
+        self._committed = True
         self.discard()
-        return files
+        return [n for n in files if verbs[n] == self.verb or n in keep]
 
     def discard(self):
-        """Remove the staging folder (nothing staged reaches the folder)."""
+        """Remove the staging folder (nothing staged reaches the folder); before a
+        commit, also the folders made for it if they are empty."""
         if self._staging is not None:
             shutil.rmtree(self._staging, ignore_errors=True)
             self._staging = None
+        if not self._committed:
+            _remove_empty(self._created)
+        self._created = []
+
+
+def _is_plain_file(folder: Path, name: str) -> bool:
+    p = Path(folder) / name
+    return _entry_problem(Path(folder), name) is None and p.is_file() and not p.is_symlink()
+
+
+def _claimed(name: str, claims: Iterable[str]) -> bool:
+    """``name`` is one of ``claims`` or under one ending in ``/``."""
+    return any(name == c or (c.endswith("/") and name.startswith(c)) for c in claims)
+
+
+def _missing_folders(p: Path) -> List[Path]:
+    """``p`` and its parents that do not exist (not even as a link), deepest first."""
+    out = []
+    for d in [Path(p)] + list(Path(p).parents):
+        if os.path.lexists(d):
+            break
+        out.append(d)
+    return out
+
+
+def _remove_empty(folders: Iterable[Path]):
+    """Remove each of ``folders`` (deepest first) while it is empty; never a link."""
+    for d in folders:
+        try:
+            os.rmdir(d)
+        except OSError:
+            break
 
 
 def _write_problem(folder: Path, name: str) -> Optional[str]:
@@ -309,18 +423,23 @@ def _make_parents(folder: Path, name: str, option: str = "--out"):
                              f"{'/'.join(parts[:i + 1])} is not a plain folder")
 
 
-def prepare(out, force: bool = False, option: str = "--out") -> OutputDir:
-    """An :class:`OutputDir` for ``out``, created and checked now (InputError if not
-    usable)."""
-    return OutputDir(check_out_path(out, option), force=force, option=option).prepare()
+def prepare(out, force: bool = False, option: str = "--out", verb: Optional[str] = None,
+            claims: Iterable[str] = ()) -> OutputDir:
+    """An :class:`OutputDir` for ``out`` written on behalf of ``verb`` (``simulate``,
+    ``linearize``, ...; None: :data:`UNKNOWN`), checked now (InputError if not usable).
+    A folder that does not exist yet is created for the check and removed again: it is
+    made when the first file is staged.  ``claims``: see :class:`OutputDir`."""
+    return OutputDir(check_out_path(out, option), force=force, option=option, verb=verb,
+                     claims=claims).prepare()
 
 
-def write_staged(out, write, summary_name: Optional[str] = None, force: bool = False):
-    """Run ``write(folder)`` on the staging folder of ``out`` (a path, prepared now, or
-    an OutputDir), then move everything it wrote into place, ``summary_name`` last.
-    Returns what ``write`` returned."""
+def write_staged(out, write, summary_name: Optional[str] = None, force: bool = False,
+                 verb: Optional[str] = None):
+    """Run ``write(folder)`` on the staging folder of ``out`` (a path, prepared now for
+    ``verb``, or an OutputDir), then move everything it wrote into place,
+    ``summary_name`` last.  Returns what ``write`` returned."""
     if not isinstance(out, OutputDir):
-        out = prepare(out, force=force)
+        out = prepare(out, force=force, verb=verb)
     try:
         result = write(out.staging)
         out.adopt_all()
@@ -331,12 +450,19 @@ def write_staged(out, write, summary_name: Optional[str] = None, force: bool = F
 
 
 def own_files(folder) -> List[str]:
-    """The files the tool wrote in ``folder`` (its manifest)."""
+    """The files the tool wrote in ``folder`` (its manifest, every verb's)."""
     return _read_manifest(Path(folder))
 
 
+def file_verbs(folder) -> Dict[str, str]:
+    """{file: the verb that wrote it} for the files the tool wrote in ``folder``
+    (:data:`UNKNOWN` for a file of an old manifest whose verb cannot be told)."""
+    return _read_owners(Path(folder))
+
+
 __all__ = ["MANIFEST", "OutputDir", "prepare", "strict_json", "atomic_write_text",
-           "atomic_write_bytes", "check_out_path", "own_files", "write_staged", "InputError",
+           "atomic_write_bytes", "check_out_path", "own_files", "file_verbs", "write_staged",
+           "InputError", "UNKNOWN",
            "report_path", "checkout_root"]
 
 

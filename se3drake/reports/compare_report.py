@@ -20,7 +20,7 @@ def write_comparison(rows, runs, first, out_dir, command=None, force=False):
     into place with comparison.json last); ``out_dir`` a folder or an OutputDir."""
     # deferred: se3drake.reports.plots imports matplotlib
     from se3drake.reports.plots import plot_overlay
-    out = output_dir(out_dir, force)
+    out = output_dir(out_dir, force, verb="compare")
     try:
         _write_comparison(out, rows, runs, first, command, plot_overlay)
         out.commit(summary_name="comparison.json")

@@ -33,7 +33,7 @@ import numpy as np
 from se3drake.core.files import shipped
 from se3drake.core.outputs import OutputDir, atomic_write_text, prepare, strict_json
 from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario
-from se3drake.studies.montecarlo import run_montecarlo
+from se3drake.studies.montecarlo import REPLAYS, run_montecarlo
 from se3drake.studies.montecarlo_comparisons import (
     failure_scenario,
     memory_comparison,
@@ -204,10 +204,11 @@ def write_report(result: Dict[str, Any], out_dir, scenario: Scenario,
 
     ``out_dir`` is a folder (prepared now: a folder holding files se3drake did not
     write needs ``force``) or a prepared :class:`~se3drake.core.outputs.OutputDir`.  The
-    files are staged and renamed into place, ``montecarlo.json`` last; the tool's
+    files are staged and renamed into place, ``montecarlo.json`` last; montecarlo's
     files of a previous run there that this run did not write are removed, nothing
-    else.  Returns the final paths."""
-    out = out_dir if isinstance(out_dir, OutputDir) else prepare(out_dir, force=force)
+    else (another verb's files stay).  Returns the final paths."""
+    out = out_dir if isinstance(out_dir, OutputDir) else prepare(
+        out_dir, force=force, verb="montecarlo", claims=(REPLAYS,))
     try:
         paths: Dict[str, Any] = {"failures": write_failures(result, out, scenario)}
         data = dict(result)

@@ -35,6 +35,7 @@ from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare, strict
 from se3drake.reports.montecarlo_report import write_failures
 from se3drake.scenarios.robustness import UNITS, RobustnessSpec
 from se3drake.scenarios.tracking import Scenario
+from se3drake.studies.montecarlo import REPLAYS
 from se3drake.studies.robustness import parameter_value, setup_for
 
 
@@ -251,7 +252,8 @@ def write_report(summary: Dict[str, Any], out_dir, scenario: Scenario, spec: Rob
     """Write robustness.json (last), robustness.md, success.png, envelope.png and
     failures/*.yaml to ``out_dir`` (a folder, prepared now, or a prepared
     :class:`~se3drake.core.outputs.OutputDir`).  Returns the final paths."""
-    out = out_dir if isinstance(out_dir, OutputDir) else prepare(out_dir, force=force)
+    out = out_dir if isinstance(out_dir, OutputDir) else prepare(
+        out_dir, force=force, verb="robustness", claims=(REPLAYS,))
     try:
         paths: Dict[str, Any] = {"failures": write_failures(
             summary, out, scenario, setup=setup_for(summary, scenario, spec))}

@@ -114,7 +114,7 @@ def write_formation_outputs(res: FormationRunResult, out_dir, plots=True, meshca
     formation.png and with ``meshcat`` animation.html, staged and renamed into place;
     ``extra``: {file name: text} written beside them (the same staging)."""
     stream = sys.stderr if stream is None else stream
-    out = output_dir(out_dir, force)
+    out = output_dir(out_dir, force, verb="simulate")
     try:
         files = ["summary.json"]
         if csv:
@@ -153,7 +153,7 @@ def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, f
     JSON is strict (a non-finite number is null, listed under ``null_values``).
     A figure that cannot be drawn is reported (``plot_error``), not fatal."""
     stream = sys.stderr if stream is None else stream
-    out = output_dir(out_dir, force)
+    out = output_dir(out_dir, force, verb="simulate")
     try:
         X = res.state
         R = _rotations(X)
@@ -223,7 +223,7 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
     ``out_dir`` is a folder (checked as :func:`se3drake.core.outputs.prepare` does; a folder
     holding files se3drake did not write needs ``force``) or a prepared OutputDir.
     Every file is staged and renamed into place, ``summary.json`` last."""
-    out = output_dir(out_dir, force)
+    out = output_dir(out_dir, force, verb="simulate")
     try:
         cols, data = trajectory_table(res)
         out.write_text("trajectory.csv", csv_text(cols, data))

@@ -75,7 +75,7 @@ def write_csv(path, cols, data):
     atomic_write_text(path, csv_text(cols, data))
 
 
-def output_dir(out, force=False):
+def output_dir(out, force=False, verb=None):
     """``out`` as a prepared :class:`~se3drake.core.outputs.OutputDir` (a path is prepared
-    now; an OutputDir is used as it is)."""
-    return out if isinstance(out, OutputDir) else prepare(out, force=force)
+    now for ``verb``, whose files it will hold; an OutputDir is used as it is)."""
+    return out if isinstance(out, OutputDir) else prepare(out, force=force, verb=verb)

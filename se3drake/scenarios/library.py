@@ -93,14 +93,16 @@ def shipped_path(name) -> Optional[Path]:
 def resolve(ref):
     """The file a verb's scenario argument means: ``ref`` itself when it exists (or is
     None: the embedded default), else the shipped file of that name; else ``ref``
-    unchanged, for the loader to say it is not found (with :func:`not_found_hint`)."""
+    unchanged, for the loader to say it is not found (with :func:`not_found_hint`).  A
+    shipped file comes back as a str, like the argument: verbs join, print and write it
+    to JSON (a Path there was an internal error of compare, montecarlo and robustness)."""
     if ref is None:
         return None
     s = str(ref)
     if Path(s).exists() or s.strip() == "":
         return ref
     hit = shipped_path(s)
-    return hit if hit is not None else ref
+    return str(hit) if hit is not None else ref
 
 
 def not_found_hint(ref) -> str:

@@ -158,6 +158,11 @@ from se3drake.studies.workers import stop_pool as _stop_pool
 _RUNNERS: Dict[tuple, SampleRunner] = {}
 
 
+#: the sub-folder of a run's replay files (``failures/sample_00003.yaml``; Monte Carlo
+#: and robustness both write there): what their output folders claim before the run.
+REPLAYS = "failures/"
+
+
 #: Diagrams built by this process (for the memory test and the report).
 _BUILDS = 0
 
@@ -487,7 +492,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
             "angular_velocity": ic["angular_velocity"],
             "final_position_error_m": r["final_position_error_m"],
             "final_attitude_error_rad": r["final_attitude_error_rad"],
-            "replay": f"failures/sample_{r['index']:05d}.yaml",
+            "replay": f"{REPLAYS}sample_{r['index']:05d}.yaml",
             **{k: ic[k] for k in ("actuator_state", "parameters") if k in ic},
         })
     converged = [r for r in results if r["converged"]]

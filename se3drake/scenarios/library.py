@@ -110,9 +110,10 @@ def not_found_hint(ref) -> str:
     stem = Path(str(ref)).with_suffix("").as_posix()
     if stem.startswith("diagrams/"):
         stem = stem[len("diagrams/"):]
-    close = difflib.get_close_matches(stem, names(), n=3, cutoff=0.5)
+    every = [name_of(p) for p in sorted(DIAGRAMS.rglob("*.yaml"))]   # no file is read
+    close = difflib.get_close_matches(stem, every, n=3, cutoff=0.5)
     if not close:
-        close = [n for n in names() if Path(n).name == Path(stem).name][:3]
+        close = [n for n in every if Path(n).name == Path(stem).name][:3]
     tip = "; `se3drake scenarios` lists the shipped ones by name"
     return (f" (did you mean {', '.join(close)}?{tip})" if close else f" ({tip[2:]})")
 

@@ -9,17 +9,16 @@ poles as the point-mass model predicts); the compiled loop with wind and drag eq
 diagram on every shipped position loop.
 """
 
-import glob
 from pathlib import Path
 
 import numpy as np
 import pytest
+from loop_structures import one_of_each_structure
 
 from se3drake.core.geometry import E3
 from se3drake.scenarios.tracking import load_scenario
 from se3drake.run.simulate import run
 from se3drake.run.summary import summarize
-from se3drake.scenarios.vehicles import is_vehicle_file
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ("name: {name}\ninitial: {{position: [0.0, 0.0, 0.0], "
@@ -145,18 +144,10 @@ def test_linearize_sees_the_drag():
             assert np.min(np.abs(lam - root)) < 1e-6, (root, lam)
 
 
-def _shipped_position_loops():
-    from se3drake.scenarios.kinds import is_path_scenario_text
-    files = sorted(glob.glob(str(ROOT / "diagrams/**/*.yaml"), recursive=True))
-    from se3drake.scenarios.kinds import is_formation_file
-    return [f for f in files if not is_vehicle_file(f) and not is_formation_file(f)
-            and not is_path_scenario_text(Path(f).read_text())]
-
-
-@pytest.mark.parametrize("path", _shipped_position_loops(),
-                         ids=lambda p: Path(p).stem)
+@pytest.mark.parametrize("path", one_of_each_structure(), ids=lambda p: Path(p).stem)
 def test_wind_and_drag_plug_into_every_shipped_loop(path):
-    """One scenario key each; compiled equals diagram over a short run."""
+    """One scenario key each; compiled equals diagram over a short run, on one shipped
+    file of each loop structure (tests/loop_structures.py: the others differ in numbers)."""
     text = Path(path).read_text()
     import re
     text = re.sub(r"^(wind|drag):.*$", "", text, flags=re.M)

@@ -96,6 +96,29 @@ def test_reused_meshcat_is_cleaned_and_kept(tmp_path):
     assert meshcat.HasPath("/se3drake/vehicle/thrust/shaft")
 
 
+def test_an_offline_replay_prints_no_listening_line(tmp_path, capfd, caplog):
+    """Drake's "Meshcat listening for connections at http://..." (INFO, from the C++
+    constructor) is not shown when only the offline page is written; the level of
+    Drake's logger is restored after it (a Meshcat of the user's still says it)."""
+    import logging
+    from pydrake.geometry import Meshcat, MeshcatParams
+    drake = logging.getLogger("drake")
+    caplog.set_level(logging.INFO, logger="drake")
+    t, p, R, _ = _flip_trajectory(n=31)
+    write_animation(tmp_path / "a.html", t, p, R)
+    from se3drake.reports.animation import write_formation_animation
+    write_formation_animation(tmp_path / "f.html", t, np.stack([p, p + 2.0], axis=1),
+                              np.stack([R, R], axis=1))
+    captured = capfd.readouterr()
+    assert "listening" not in captured.out + captured.err
+    assert not [r for r in caplog.records if "listening" in r.getMessage()]
+    assert drake.level == logging.INFO
+    params = MeshcatParams()
+    params.host, params.port = "localhost", 0
+    Meshcat(params)                          # not ours: its line is still logged
+    assert [r for r in caplog.records if "listening" in r.getMessage()]
+
+
 @pytest.mark.parametrize("bad", ["position", "rotation", "time", "thrust"])
 def test_bad_input_is_rejected(tmp_path, bad):
     t, p, R, u = _flip_trajectory(n=11)

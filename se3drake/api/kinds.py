@@ -28,8 +28,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence, Tuple
 
-from pydrake.common.yaml import yaml_dump_typed
-
 from se3drake.core.errors import InputError
 from se3drake.reports.run_outputs import (write_formation_outputs, write_outputs,
                                           write_path_outputs)
@@ -44,7 +42,8 @@ from se3drake.scenarios.kinds import scenario_kind
 from se3drake.scenarios.path import (PathScenario, PathScenarioError, bound_warning,
                                      build_law, dump_path_scenario, load_path_scenario,
                                      validate_path_scenario)
-from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario, validate
+from se3drake.scenarios.show import header_for, read_robustness, show_position_text, show_text
+from se3drake.scenarios.tracking import Scenario, load_scenario, validate
 from se3drake.scenarios.validation import read_scenario_text
 from se3drake.reports.delay_margin_report import write_report as write_delay_margin_report
 from se3drake.reports.formation_analysis_report import write_delay_report
@@ -100,7 +99,9 @@ class ScenarioKind:
         return self.PRINTED_KEYS
 
     def show(self, sc) -> str:
-        return yaml_dump_typed(sc)
+        """The text of ``show-scenario``: a file that runs as it is, every ``!Tag`` kept,
+        every optional key listed commented (:mod:`se3drake.scenarios.show`)."""
+        return show_text(sc, header=header_for(self.name))
 
     def not_for(self, verb, path) -> InputError:
         return InputError(f"{path}: {verb} does not apply to a {self.name} scenario")
@@ -149,7 +150,9 @@ class PositionLoopKind(ScenarioKind):
                      "max_tracking_error_m")
 
     def read(self, path):
-        return load_scenario(path)
+        sc = load_scenario(path)
+        sc._robustness = read_robustness(path)    # the block load_scenario checks, kept
+        return sc
 
     def load(self, path, duration=None):
         sc = load_scenario(path)
@@ -179,7 +182,7 @@ class PositionLoopKind(ScenarioKind):
         return self.PRINTED_KEYS
 
     def show(self, sc):
-        return dump_scenario(sc)
+        return show_position_text(sc, getattr(sc, "_robustness", None))
 
     def linearize(self, sc, path=None):
         try:

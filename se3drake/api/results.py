@@ -26,6 +26,7 @@ from se3drake.reports.delay_margin_report import write_report as write_delay_mar
 from se3drake.reports.montecarlo_report import write_report as write_montecarlo
 from se3drake.reports.robustness_report import write_report as write_robustness
 from se3drake.reports.stability_report import write_report as write_stability
+from se3drake.run.summary import ABSENT_MEANINGS
 
 
 def complex_array(pairs) -> Optional[np.ndarray]:
@@ -83,7 +84,7 @@ class SimulationResult:
                                     self.Omega, self.u])
             np.savetxt(d / "trajectory.csv", data, delimiter=",", header=",".join(cols),
                        comments="", fmt="%.10g")
-            (d / "summary.json").write_text(strict_json(summary))
+            (d / "summary.json").write_text(strict_json(summary, absent=ABSENT_MEANINGS))
         write_staged(out, write, summary_name="summary.json")
         return summary
 

@@ -28,7 +28,8 @@ Every verb that writes files (``simulate``, ``compare``, ``linearize``,
 
 :func:`strict_json` writes JSON without ``NaN`` or ``Infinity``: a non-finite
 number becomes ``null`` and its key path is listed under ``"null_values"`` with
-the reason.
+the reason; in ``summary.json`` every other null (an absent value) is listed there too,
+with its meaning.
 """
 
 from __future__ import annotations
@@ -82,35 +83,61 @@ def atomic_write_text(path, text: str):
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def _finite_copy(obj, path, nulls):
+def _finite_copy(obj, path, nulls, absent=None):
     if isinstance(obj, float) and not math.isfinite(obj):
         nulls[path or "<root>"] = ("nan" if math.isnan(obj) else
                                    ("+inf" if obj > 0 else "-inf"))
         return None
+    if obj is None and absent is not None:
+        absent.append(path or "<root>")
+        return None
     if isinstance(obj, dict):
-        return {k: _finite_copy(v, f"{path}.{k}" if path else str(k), nulls)
+        return {k: _finite_copy(v, f"{path}.{k}" if path else str(k), nulls, absent)
                 for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_finite_copy(v, f"{path}[{i}]", nulls) for i, v in enumerate(obj)]
+        return [_finite_copy(v, f"{path}[{i}]", nulls, absent) for i, v in enumerate(obj)]
     try:  # numpy scalars
         import numpy as np
         if isinstance(obj, np.generic):
-            return _finite_copy(obj.item(), path, nulls)
+            return _finite_copy(obj.item(), path, nulls, absent)
         if isinstance(obj, np.ndarray):
-            return _finite_copy(obj.tolist(), path, nulls)
+            return _finite_copy(obj.tolist(), path, nulls, absent)
     except ImportError:  # pragma: no cover
         pass
     return obj
 
 
-def strict_json(obj, indent=2) -> str:
+#: what an absent value (None) of a summary is listed as when its key has no meaning given.
+ABSENT = "absent (no value)"
+
+
+def _key_name(path: str) -> str:
+    """The last key of a key path (``results[0].settling_time_s`` -> ``settling_time_s``)."""
+    return path.rsplit(".", 1)[-1].split("[", 1)[0]
+
+
+def strict_json(obj, indent=2, *, absent: Optional[Dict[str, str]] = None) -> str:
     """JSON text of ``obj`` with every non-finite number replaced by ``null``; the
     replaced key paths and what they held are listed under ``"null_values"`` (for a
-    mapping at the top level)."""
+    mapping at the top level), as ``"not finite (nan)"`` (``+inf``, ``-inf``).
+
+    A null can also be a value that is legitimately absent (Python None: a settling
+    time when the run never settles, ``status_reason`` of a completed run, ...).  With
+    ``absent`` (a mapping, possibly empty; ``summary.json`` passes the meanings of its
+    keys, :data:`se3drake.run.summary.ABSENT_MEANINGS`), those are listed too, so that
+    every null of the file is in ``null_values``: ``"absent: <meaning>"``, the meaning
+    of the path's last key in ``absent``, else :data:`ABSENT`.  Without it (the other
+    JSON files and the summary ``simulate`` prints), a null that is not listed is an
+    absent value, never a non-finite number."""
     nulls: Dict[str, str] = {}
-    clean = _finite_copy(obj, "", nulls)
-    if nulls and isinstance(clean, dict):
-        clean["null_values"] = {k: f"not finite ({v})" for k, v in nulls.items()}
+    missing: Optional[List[str]] = [] if absent is not None else None
+    clean = _finite_copy(obj, "", nulls, missing)
+    listed = {k: f"not finite ({v})" for k, v in nulls.items()}
+    for path in missing or ():
+        meaning = absent.get(_key_name(path))
+        listed[path] = f"absent: {meaning}" if meaning else ABSENT
+    if listed and isinstance(clean, dict):
+        clean["null_values"] = listed
     return json.dumps(clean, indent=indent, allow_nan=False) + "\n"
 
 
@@ -206,8 +233,9 @@ class OutputDir:
         p.write_text(text, encoding="utf-8")
         return p
 
-    def write_json(self, name: str, obj) -> Path:
-        return self.write_text(name, strict_json(obj))
+    def write_json(self, name: str, obj, absent: Optional[Dict[str, str]] = None) -> Path:
+        """``name`` as :func:`strict_json` (``absent``: list every null, summary.json)."""
+        return self.write_text(name, strict_json(obj, absent=absent))
 
     def adopt(self, name: str):
         """Count a file already in the staging folder (written by other code) as

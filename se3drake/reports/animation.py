@@ -49,7 +49,9 @@ view; Meshcat's default background and grid are kept.
 
 from __future__ import annotations
 
+import contextlib
 import html as _html
+import logging
 import os
 
 import numpy as np
@@ -225,12 +227,40 @@ def _camera(meshcat, points_W, radius_pad):
 
 
 def _make_meshcat():
+    """A Meshcat of our own, on localhost, for an offline page: its server is never
+    offered to anyone, so Drake's "Meshcat listening for connections at http://..."
+    line (an INFO message of the C++ constructor, through spdlog) is kept off the
+    terminal: the ``drake`` logger is raised to WARNING while it is built (pydrake syncs
+    spdlog's level to it; with native C++ logging, spdlog's own level is raised)."""
     from pydrake.geometry import Meshcat, MeshcatParams
     params = MeshcatParams()
     params.host = "localhost"     # never listen on other interfaces
     params.port = 0               # any free port
     params.show_stats_plot = False
-    return Meshcat(params)
+    with _quiet_drake_info():
+        return Meshcat(params)
+
+
+@contextlib.contextmanager
+def _quiet_drake_info():
+    """Drake's INFO messages off while the block runs (warnings and errors still shown);
+    the levels are restored after it."""
+    import pydrake.common as drake_common   # deferred: pydrake only when a page is made
+    logger = logging.getLogger("drake")
+    old_level = logger.level
+    native = not getattr(logger, "_tied_to_spdlog", False)
+    set_spdlog = getattr(drake_common, "_set_log_level", None) if native else None
+    raised = logger.getEffectiveLevel() < logging.WARNING
+    if raised:
+        logger.setLevel(logging.WARNING)     # the sync sets spdlog's level too
+    old_spdlog = set_spdlog("warn") if set_spdlog is not None else None   # C++ to stderr
+    try:
+        yield
+    finally:
+        if raised:
+            logger.setLevel(old_level)
+        if old_spdlog:
+            set_spdlog(old_spdlog)
 
 
 def _add_title(page, title):

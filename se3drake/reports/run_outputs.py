@@ -11,12 +11,14 @@ from typing import Any, Dict
 import numpy as np
 
 from se3drake.reports.animation import write_animation, write_formation_animation
-from se3drake.run.formation_run import CONVERGED_M, FormationRunResult, summarize_formation
+from se3drake.run.formation_run import (CONVERGED_M, FORMATION_ABSENT_MEANINGS,
+                                        FormationRunResult, summarize_formation)
 from se3drake.run.formation_run import trajectory_table as formation_trajectory_table
-from se3drake.run.path_run import CSV_COLUMNS, PathRunResult, _rotations, summarize_path
+from se3drake.run.path_run import (CSV_COLUMNS, PATH_ABSENT_MEANINGS, PathRunResult, _rotations,
+                                   summarize_path)
 from se3drake.run.simulate import RunResult
 from se3drake.scenarios.tracking import reference_positions
-from se3drake.run.summary import _gyro_bias, summarize
+from se3drake.run.summary import ABSENT_MEANINGS, _gyro_bias, summarize
 from se3drake.run.tables import csv_text, output_dir, trajectory_table
 from se3drake.scenarios.common import _first_line
 from se3drake.scenarios.formation import reference_position
@@ -53,10 +55,12 @@ def _draw_animation(out, files, summary, stream, ok, draw):
                      f"({summary['animation_error']})\n")
 
 
-def _commit(out, files, summary):
-    """summary.json (strict JSON, listing ``files``) last, then everything into place."""
+def _commit(out, files, summary, absent):
+    """summary.json (strict JSON, listing ``files``; every null listed under
+    ``null_values``, an absent value with its meaning in ``absent``) last, then
+    everything into place."""
     summary["files"] = files
-    out.write_json("summary.json", summary)
+    out.write_json("summary.json", summary, absent=absent)
     out.commit(summary_name="summary.json")
 
 
@@ -138,7 +142,7 @@ def write_formation_outputs(res: FormationRunResult, out_dir, plots=True, meshca
                     path, res.t[ok], res.x[ok], res.R[ok], thrust=res.u[ok, :, 0],
                     title=sc.name,
                     hover_thrust=[m.vehicle.mass * m.vehicle.gravity for m in sc.vehicles])))
-        _commit(out, files, summary)
+        _commit(out, files, summary, FORMATION_ABSENT_MEANINGS)
     finally:
         out.discard()
     return summary
@@ -150,7 +154,8 @@ def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, f
     ``meshcat``) into ``out_dir``: a folder (checked as :func:`se3drake.core.outputs.prepare`
     does; one holding files se3drake did not write needs ``force``) or a prepared
     OutputDir.  Every file is staged and renamed into place, summary.json last; the
-    JSON is strict (a non-finite number is null, listed under ``null_values``).
+    JSON is strict (every null listed under ``null_values``: a non-finite number, or an
+    absent value with its meaning).
     A figure that cannot be drawn is reported (``plot_error``), not fatal."""
     stream = sys.stderr if stream is None else stream
     out = output_dir(out_dir, force)
@@ -171,7 +176,7 @@ def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, f
             _draw_animation(out, files, summary, stream, ok, lambda path: write_animation(
                 path, res.t[ok], X[ok, 0:3], R[ok], thrust=res.u[ok, 0], title=sc.name,
                 hover_thrust=sc.vehicle.mass * sc.vehicle.gravity))
-        _commit(out, files, summary)
+        _commit(out, files, summary, PATH_ABSENT_MEANINGS)
     finally:
         out.discard()
     return summary
@@ -222,7 +227,8 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
 
     ``out_dir`` is a folder (checked as :func:`se3drake.core.outputs.prepare` does; a folder
     holding files se3drake did not write needs ``force``) or a prepared OutputDir.
-    Every file is staged and renamed into place, ``summary.json`` last."""
+    Every file is staged and renamed into place, ``summary.json`` last (strict JSON:
+    every null listed under ``null_values``, see :func:`se3drake.core.outputs.strict_json`)."""
     out = output_dir(out_dir, force)
     try:
         cols, data = trajectory_table(res)
@@ -256,7 +262,7 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
                             thrust=res.u[:, 0], title=sc.name,
                             hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
         summary["files"] = out.written + ["summary.json"]
-        out.write_json("summary.json", summary)
+        out.write_json("summary.json", summary, absent=ABSENT_MEANINGS)
         out.commit(summary_name="summary.json")
     finally:
         out.discard()

@@ -16,7 +16,7 @@ from se3drake.loops.formation_loop import FormationVehicle, build_formation_loop
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
 from se3drake.run.simulate import check_backend
-from se3drake.run.summary import run_keys
+from se3drake.run.summary import ABSENT_MEANINGS, NO_SAMPLE, run_keys
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios.formation import (
     FormationScenario,
@@ -271,6 +271,13 @@ def trajectory_table(res: FormationRunResult):
     return csv_columns(n), np.hstack(blocks)
 
 
+#: the keys of summary.json that need a logged sample (null without one).
+_SAMPLE_KEYS = ("final_formation_error_m", "min_separation_m", "max_formation_error_m",
+                "converged")
+#: the meanings of summary.json's nulls (ABSENT_MEANINGS with the sample keys).
+FORMATION_ABSENT_MEANINGS = ABSENT_MEANINGS | {k: NO_SAMPLE for k in _SAMPLE_KEYS}
+
+
 def summarize_formation(res: FormationRunResult):
     """The keys of summary.json."""
     sc = res.scenario
@@ -302,8 +309,7 @@ def summarize_formation(res: FormationRunResult):
                                   np.nanmax(np.linalg.norm(res.u[:, :, 1:4], axis=2), axis=0)],
             })
     else:
-        out.update({k: None for k in ("final_formation_error_m", "min_separation_m",
-                                      "max_formation_error_m", "converged")})
+        out.update({k: None for k in _SAMPLE_KEYS})
     ev = res.graph.eigenvalues()
     out.update({
         "graph_eigenvalues": [[float(z.real), float(z.imag)] for z in

@@ -18,7 +18,7 @@ from se3drake.loops.path_following_loop import build_path_following_loop, set_lo
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
 from se3drake.run.simulate import check_backend
-from se3drake.run.summary import run_keys
+from se3drake.run.summary import ABSENT_MEANINGS, NO_SAMPLE, run_keys
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.path import PathInitial, PathScenario, initial_chi, make_law
@@ -200,6 +200,10 @@ _SAMPLE_KEYS = ("final_path_error_m", "max_path_error_second_half_m", "final_h1_
                 "final_speed_error_mps", "final_yaw_error_rad", "max_tilt_deg",
                 "max_abs_roll_deg", "max_abs_pitch_deg", "max_abs_roll_pitch_second_half_deg",
                 "max_thrust_N", "min_thrust_N", "max_torque_Nm", "final_speed_mps")
+
+
+#: the meanings of summary.json's nulls (ABSENT_MEANINGS with the sample keys).
+PATH_ABSENT_MEANINGS = ABSENT_MEANINGS | {k: NO_SAMPLE for k in _SAMPLE_KEYS}
 
 
 def _rotations(X):

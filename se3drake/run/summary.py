@@ -15,6 +15,24 @@ from se3drake.run.simulate import RunResult
 from se3drake.scenarios.tracking import hover_attitude, reference_positions
 
 
+#: a summary key's value missing because the run logged no sample.
+NO_SAMPLE = "no logged sample (the run stopped before its first)"
+
+#: What a null (None) of summary.json means, by key, listed under ``null_values``
+#: (:func:`se3drake.core.outputs.strict_json`): every null of summary.json is listed
+#: there, a non-finite number as ``not finite (nan)``, an absent value with its meaning.
+ABSENT_MEANINGS: Dict[str, str] = {
+    "settling_time_s": "never settled (outside the settling band at the run's last "
+                       "sample)",
+    "status_reason": "none (the run completed)",
+    "diverged_at_s": "the run did not diverge",
+    "requested_duration_s": "no --duration (the scenario's simulation.duration)",
+    "final_attitude_error_rad": "a moving reference has no hover attitude",
+    "realtime_factor": "the run took no measurable wall-clock time",
+    "link_delay": "the formation has no link delay",
+}
+
+
 #: Radius (m) of the position band used for the settling time.
 SETTLING_BAND = 0.05
 

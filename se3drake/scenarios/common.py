@@ -4,6 +4,7 @@ YAML tag loader and the schema-error locator.
 
 import copy
 import dataclasses
+import difflib
 import typing
 from dataclasses import dataclass, field
 from typing import Optional, Union
@@ -89,20 +90,38 @@ def _construct_tagged(loader, suffix, node):
     return value
 
 
+def close_matches(word, choices, n=3):
+    """The choices closest to a misspelt ``word`` (difflib, ignoring case), best first."""
+    by_lower = {}
+    for c in choices:
+        by_lower.setdefault(str(c).lower(), c)
+    found = difflib.get_close_matches(str(word).lower(), list(by_lower), n=n, cutoff=0.6)
+    return [by_lower[f] for f in found]
+
+
+def did_you_mean(word, choices, prefix="") -> str:
+    """``"; did you mean X?"`` (or ``"X or Y"``) for the choices close to ``word``, or
+    the empty string."""
+    close = close_matches(word, choices)
+    return f"; did you mean {' or '.join(prefix + c for c in close)}?" if close else ""
+
+
 def _unknown_tag(value, path, known=(), mapping=False):
     """The message for a ``!tag`` the schema has no block of at ``path``."""
     line = getattr(value, "line", None)
     at = f"at {path or 'the top level'}" + (f" (line {line})" if line else "")
     here = (", ".join("!" + n for n in known) if known else
             f"none (write the {'mapping' if mapping else 'value'} itself, without a tag)")
-    return f"unknown tag !{value['__tag__']} {at}; known tags here: {here}"
+    hint = did_you_mean(value["__tag__"], known, "!")
+    return f"unknown tag !{value['__tag__']} {at}; known tags here: {here}{hint}"
 
 
 _TagLoader.add_multi_constructor("!", _construct_tagged)
 
 
-def _type_problem(value, schema, path):
-    """A message for the first place where ``value`` does not fit ``schema``, or None."""
+def _type_problem(value, schema, path, extra_keys=()):
+    """A message for the first place where ``value`` does not fit ``schema``, or None
+    (``extra_keys``: more keys the top level accepts, read before the schema)."""
     origin = typing.get_origin(schema)
     args = typing.get_args(schema)
     if origin is Union:
@@ -135,12 +154,13 @@ def _type_problem(value, schema, path):
         hints = typing.get_type_hints(schema)
         known = [f.name for f in dataclasses.fields(schema)]
         for key, item in value.items():
-            if key == "__tag__":
+            if key == "__tag__" or (not path and key in extra_keys):
                 continue
             sub = f"{path}.{key}" if path else key
-            if key not in known:
-                return (f"{sub}: unknown key for {schema.__name__} "
-                        f"(known keys: {', '.join(known)})")
+            if key not in known:      # the key path says where; the closest keys, what
+                valid = known + ([] if path else list(extra_keys))
+                return (f"{sub}: unknown key for {schema.__name__}"
+                        f"{did_you_mean(key, valid)} (known keys: {', '.join(valid)})")
             why = _type_problem(item, hints[key], sub)
             if why:
                 return why
@@ -156,12 +176,14 @@ def _type_problem(value, schema, path):
     return None
 
 
-def locate_schema_error(text, schema):
-    """Name the key where a YAML text fails its schema (None if not found)."""
+def locate_schema_error(text, schema, extra_keys=()):
+    """Name the key where a YAML text fails its schema (None if not found); an unknown
+    key comes with the closest known ones (``extra_keys``: more keys the top level
+    accepts, e.g. ``robustness``, cut from the text before the schema reads it)."""
     try:
         doc = yaml.load(text, Loader=_TagLoader)
     except yaml.YAMLError as e:
         return f"not valid YAML: {e}"
     if doc is None:
         return None
-    return _type_problem(doc, schema, "")
+    return _type_problem(doc, schema, "", extra_keys)

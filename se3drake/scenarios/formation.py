@@ -93,7 +93,7 @@ from se3drake.scenarios.validation import (
     duration_key,
     read_scenario_text,
 )
-from se3drake.scenarios.vehicles import dump_yaml, expand_vehicle, load_yaml
+from se3drake.scenarios.vehicles import dump_yaml, expand_vehicle, load_yaml, reference_error
 
 
 # -- schema ---------------------------------------------------------------------------
@@ -235,7 +235,7 @@ def expand_document(doc, base_dir=None):
         try:
             e = dict(expand_vehicle(entry, base_dir))
         except ValueError as ex:
-            raise InputError(f"vehicles[{k}].vehicle: {ex}") from ex
+            raise InputError(reference_error(f"vehicles[{k}].vehicle", ex)) from ex
         e.pop("actuator", None)            # a vehicle file's actuator: not used here
         e.pop("drag", None)
         out.append(e)

@@ -71,6 +71,7 @@ from se3drake.core.errors import InputError
 from se3drake.core.limits import check_magnitude
 from se3drake.scenarios.common import Simulation, _first_line, locate_schema_error
 from se3drake.scenarios.kinds import is_path_scenario_text
+from se3drake.scenarios.show import header_for, show_text
 from se3drake.scenarios.validation import (
     BACKENDS,
     MAGNITUDE_UNITS,
@@ -109,8 +110,8 @@ class HorizontalCircle:
     center: List[float] = field(default_factory=lambda: [0.0, 0.0])
     speed: float = 3.0
     yaw: float = 0.0
-    alpha_expr: Optional[str] = None
-    beta_expr: Optional[str] = None
+    alpha_expr: Optional[str] = None      # the speed as an expression of x1 x2 x3 (replaces speed)
+    beta_expr: Optional[str] = None       # the yaw as an expression of x1 x2 x3 (replaces yaw)
 
     def make(self):
         return horizontal_circle(self.radius, self.height, self.center, *_profiles(self))
@@ -123,8 +124,8 @@ class TiltedCircle:
     normal: List[float] = field(default_factory=lambda: [0.3, 0.0, 1.0])
     speed: float = 3.0
     yaw: float = 0.0
-    alpha_expr: Optional[str] = None
-    beta_expr: Optional[str] = None
+    alpha_expr: Optional[str] = None      # the speed as an expression of x1 x2 x3 (replaces speed)
+    beta_expr: Optional[str] = None       # the yaw as an expression of x1 x2 x3 (replaces yaw)
 
     def make(self):
         return tilted_circle(self.radius, self.center, self.normal, *_profiles(self))
@@ -138,8 +139,8 @@ class Ellipse:
     center: List[float] = field(default_factory=lambda: [0.0, 0.0])
     speed: float = 3.0
     yaw: float = 0.0
-    alpha_expr: Optional[str] = None
-    beta_expr: Optional[str] = None
+    alpha_expr: Optional[str] = None      # the speed as an expression of x1 x2 x3 (replaces speed)
+    beta_expr: Optional[str] = None       # the yaw as an expression of x1 x2 x3 (replaces yaw)
 
     def make(self):
         return ellipse(self.a, self.b, self.height, self.center, *_profiles(self))
@@ -165,7 +166,7 @@ class PathInitial:
     velocity: List[float] = field(default_factory=lambda: [-1.0, 0.0, 0.0])
     euler: List[float] = field(default_factory=lambda: [np.pi / 8, np.pi / 8, np.pi / 2])
     angular_velocity: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    zeta: Optional[float] = None          # default m g
+    zeta: Optional[float] = None          # the initial thrust (N); unset: m g
     zeta_dot: float = 0.0
 
 
@@ -315,13 +316,9 @@ def load_path_scenario(filename=None, *, data=None) -> PathScenario:
 
 def dump_path_scenario(sc: PathScenario) -> str:
     """The YAML text of a path scenario with every default filled in (round-trips
-    through :func:`load_path_scenario`; the path block always carries its tag)."""
-    from pydrake.common.yaml import yaml_dump_typed
-    lines = yaml_dump_typed(sc).splitlines(keepends=True)
-    for i, line in enumerate(lines):
-        if line.rstrip("\r\n") == "path:":      # the Union's first variant is untagged
-            lines[i] = f"path: !{type(sc.path).__name__}\n"
-    return "".join(lines)
+    through :func:`load_path_scenario`): the path block with its tag, the optional keys
+    left out listed commented (:func:`se3drake.scenarios.show.show_text`)."""
+    return show_text(sc, header=header_for("path-following"))
 
 
 def make_path(sc: PathScenario):

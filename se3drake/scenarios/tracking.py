@@ -62,7 +62,7 @@ from se3drake.scenarios.validation import (
     duration_key,
     read_scenario_text,
 )
-from se3drake.scenarios.vehicles import expand_vehicle_text
+from se3drake.scenarios.vehicles import expand_vehicle_text, reference_error
 
 
 @dataclass
@@ -160,13 +160,15 @@ def load_scenario(path=None, *, data=None) -> Scenario:
         text, snippet = split_robustness(text, where)
         try:
             parse_spec(snippet, where).check()
-        except InputError as e:
-            raise ScenarioError(f"{where}: {e}") from e
+        except InputError as e:      # parse_spec's message names the file already
+            msg = str(e)
+            raise ScenarioError(msg if msg.startswith(f"{where}: ") else f"{where}: {msg}") \
+                from e
     try:      # ``vehicle: crazyflie`` (a vehicle file of diagrams/vehicles) expanded
         text = expand_vehicle_text(text, Path(path).parent if path is not None else None,
                                    include_drag=True)
     except ValueError as e:
-        raise ScenarioError(f"{where}: vehicle: {e}") from e
+        raise ScenarioError(f"{where}: {reference_error('vehicle', e)}") from e
     if is_path_scenario_text(text):
         raise ScenarioError(f"{where}: is a path-following scenario (it has a top-level "
                             "'path:' key); this command takes a position-loop scenario "
@@ -174,7 +176,7 @@ def load_scenario(path=None, *, data=None) -> Scenario:
     try:
         sc = yaml_load_typed(schema=Scenario, data=text, defaults=Scenario())
     except Exception as e:  # noqa: BLE001 - yaml_load_typed raises RuntimeError/ValueError
-        located = locate_schema_error(text, Scenario)
+        located = locate_schema_error(text, Scenario, extra_keys=("robustness",))
         raise ScenarioError(f"{where}: {located or _first_line(e)}") from e
     try:
         validate(sc)
@@ -369,7 +371,7 @@ def load_robustness(path=None, *, data=None) -> Tuple[Scenario, RobustnessSpec]:
         rest = expand_vehicle_text(rest, Path(path).parent if path is not None else None,
                                    include_drag=True)
     except ValueError as e:
-        raise ScenarioError(f"{where}: vehicle: {e}") from e
+        raise ScenarioError(f"{where}: {reference_error('vehicle', e)}") from e
     try:
         sc = load_scenario(data=rest)
     except ScenarioError as e:

@@ -42,7 +42,8 @@ Rules
 * **Errors** are :class:`ValueError` with the file and the problem named: an unknown name
   (listing the known names), a path outside the folder, a missing file, a file that is
   not YAML (its line and column, never its text), a file without a ``vehicle:``
-  mapping or with other top-level keys.  The caller prefixes the key (``vehicle:``).
+  mapping or with other top-level keys.  The caller names the key with
+  :func:`reference_error` (``vehicle: ...``, the key path once).
 
 Where ``VEHICLES_DIR`` is
 -------------------------
@@ -69,6 +70,7 @@ import yaml
 
 from se3drake.core.errors import InputError
 from se3drake.core.files import DIAGRAMS
+from se3drake.scenarios.common import did_you_mean
 from se3drake.scenarios.validation import _not_regular, read_file_bytes
 
 
@@ -289,7 +291,8 @@ def vehicle_path(ref, base_dir=None, root=None):
             where = (f"in {d}" if d.is_dir() else
                      f"({d} does not exist; set SE3DRAKE_VEHICLES_DIR or give a path)")
             known = ", ".join(names) if names else "none"
-            raise ValueError(f"unknown vehicle {ref!r} {where}; known vehicles: {known}")
+            raise ValueError(f"unknown vehicle {ref!r} {where}; known vehicles: {known}"
+                             f"{did_you_mean(ref, names)}")
         return d / f"{ref}.yaml"
     if Path(ref).is_absolute() or ref.startswith(("~", "\\")) or re.match(r"[A-Za-z]:", ref):
         raise _refused(ref, "is an absolute path")
@@ -322,8 +325,9 @@ def load_vehicle_file(path):
                          "(mass, inertia, gravity)")
     extra = [k for k in doc if k not in VEHICLE_FILE_KEYS]
     if extra:
+        hint = did_you_mean(extra[0], VEHICLE_FILE_KEYS) if len(extra) == 1 else ""
         raise ValueError(f"vehicle file {path}: unknown top-level key(s) "
-                         f"{', '.join(map(str, extra))} (a vehicle file holds "
+                         f"{', '.join(map(str, extra))}{hint} (a vehicle file holds "
                          f"{', '.join(VEHICLE_FILE_KEYS)})")
     if "drag" in doc and doc["drag"] is not None and not isinstance(doc["drag"], dict):
         raise ValueError(f"vehicle file {path}: 'drag:' must be a mapping")
@@ -391,7 +395,13 @@ def expand_vehicle(doc: dict, base_dir=None, *, include_drag: bool = False) -> d
     if not needs_expansion(doc):
         return doc
     ref, over = _reference(doc["vehicle"])
-    vehicle, actuator, drag, _ = _resolve(ref, base_dir, ())
+    try:
+        vehicle, actuator, drag, _ = _resolve(ref, base_dir, ())
+    except ValueError as e:
+        if isinstance(doc["vehicle"], dict) and not str(e).startswith(
+                ("vehicle file ", "include cycle ")):
+            raise ValueError(f"include: {e}") from None      # the include's own value
+        raise
     vehicle.update(over)
     out = {}
     for key, value in doc.items():
@@ -401,6 +411,21 @@ def expand_vehicle(doc: dict, base_dir=None, *, include_drag: bool = False) -> d
     if include_drag and "drag" not in doc and drag is not None:
         out["drag"] = drag
     return out
+
+
+def reference_error(key: str, e) -> str:
+    """``key: problem`` of a ``vehicle:`` reference's error, the key path named once:
+    ``vehicle: 'x' is an absolute path ...``, ``vehicle.include: ...``, ``vehicle: file
+    /f.yaml: not valid YAML (line 2 ...)`` (not ``vehicle: vehicle file ...``)."""
+    msg = str(e)
+    for head in (f"{key}: ", f"{key.rsplit('.', 1)[-1]}: "):
+        if msg.startswith(head):             # the message names the key already
+            msg = msg[len(head):]
+    if msg.startswith("include: "):
+        return f"{key}.include: {msg[len('include: '):]}"
+    if msg.startswith("vehicle file "):
+        return f"{key}: file {msg[len('vehicle file '):]}"
+    return f"{key}: {msg}"
 
 
 def vehicle_drag(ref, base_dir=None):

@@ -36,6 +36,23 @@ def _head(e):
 
 
 #: Unapply() function -> op name (found by unapplying samples, not by name).
+#: the longest list of candidates :meth:`Program._walk` compares a sub-expression with.
+_MAX_BUCKET = 64
+_CONSTANT = sym.ExpressionKind.Constant
+_ZEROS = (float(0.0).hex(), float(-0.0).hex())
+
+
+def _arg_key(a):
+    """An argument of an expression's head, as :meth:`Program._walk` buckets it: a
+    constant by its bits (Drake's EqualTo holds 0.0 and -0.0 equal; the program keeps
+    them apart), a variable by its id, any other expression by its kind."""
+    if isinstance(a, sym.Expression):
+        k = a.get_kind()
+        return float(a.Evaluate()).hex() if k == _CONSTANT else k
+    if isinstance(a, sym.Variable):
+        return a.get_id()
+    return float(a).hex() if isinstance(a, float) else a
+
 _FUNCTIONS = {
     _head(_x + _y + 1.0): "add",
     _head(_x * _y * 2.0): "mul",
@@ -99,6 +116,8 @@ class Program:
         self._var = {}
         self.num_inputs = 0
         self._resolve = resolve
+        self._seen = {}          # (head, argument kinds) -> [(Expression, node id)]
+        self._zero = set()       # the nodes with a constant 0.0 or -0.0 in their cone
         for v in variables:
             self.add_input(v)
 
@@ -109,6 +128,10 @@ class Program:
             n = len(self.nodes)
             self.nodes.append(key)
             self._intern[key] = n
+            head = key[0]
+            if (key[1] in _ZEROS if head == "const" else
+                    head != "in" and any(c in self._zero for c in key[1:])):
+                self._zero.add(n)
         return n
 
     def add_input(self, variable):
@@ -149,6 +172,30 @@ class Program:
 
     def _walk(self, e):
         f, args = e.Unapply()
+        # A shared sub-expression (the blocks reuse their intermediate results) is
+        # walked once: pydrake gives no identity or hash of an Expression, so candidates
+        # are looked up by the node's head and its arguments (:func:`_arg_key`), and
+        # confirmed with Drake's EqualTo (structural; a shared cell compares at once).
+        # Structurally equal expressions get the same node id from the interning in
+        # _node anyway, so the program is the same with or without this shortcut, only
+        # built faster.  Exactly the same: EqualTo compares constants with ==, which
+        # holds 0.0 and -0.0 equal while the program keeps them apart, so an expression
+        # with a zero constant anywhere in it is never a candidate (any other constant
+        # equal by == has the same bits).  A long bucket is not scanned (bounded cost).
+        key = (f, tuple(_arg_key(a) for a in args))
+        bucket = self._seen.get(key)
+        if bucket is None:
+            bucket = self._seen[key] = []
+        elif len(bucket) <= _MAX_BUCKET:
+            for prev, n in bucket:
+                if prev.EqualTo(e):
+                    return n
+        n = self._walk_new(e, f, args)
+        if len(bucket) <= _MAX_BUCKET and n not in self._zero:
+            bucket.append((e, n))
+        return n
+
+    def _walk_new(self, e, f, args):
         op = _FUNCTIONS.get(f)
         if op is None:
             if f is sym.Expression:

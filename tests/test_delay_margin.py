@@ -19,7 +19,7 @@ from se3drake.studies import sampled_data
 from se3drake.studies import delay_margin_open_loop
 from se3drake.studies import delay_margin_simulation
 from se3drake.blocks.sample_and_hold import SampleAndHold, SampleAndHoldDelay, delay_split
-from se3drake.scenarios.tracking import Scenario
+from se3drake.scenarios.tracking import figure_5_2
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -210,7 +210,7 @@ def test_unstable_at_zero_delay_has_no_margin():
 def _vehicle(h=0.005, d=0.01, heading=(1.0, 0.0, 0.0)):
     from se3drake.blocks.control.attitude_extraction import RotationExtraction
     from se3drake.blocks.control.heading import ConstantHeading
-    sc = Scenario()
+    sc = figure_5_2()
     sc.extraction = RotationExtraction(ConstantHeading(list(heading)))
     sc.sample_and_hold = SampleAndHold(h, d, ["u2", "u3", "u4"])
     return sc

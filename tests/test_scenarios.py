@@ -55,8 +55,15 @@ def test_case2_drift_and_KR():
 
 
 def test_default_scenario_is_figure_5_2():
+    """The embedded default (no file) is Figure 5.2; the schema's defaults, what a file
+    that omits a key gets, differ from it only in the name, the description and the
+    attitude (upright: tests/test_defaults.py)."""
     file_sc = load_scenario(ROOT / "diagrams/thesis/fig5_2_rotation_upside_down.yaml")
-    assert dump_scenario(file_sc) == dump_scenario(Scenario())
+    assert dump_scenario(file_sc) == dump_scenario(load_scenario(None))
+    neutral = Scenario()
+    neutral.name, neutral.description = file_sc.name, file_sc.description
+    neutral.initial.attitude = file_sc.initial.attitude
+    assert dump_scenario(neutral) == dump_scenario(file_sc)
 
 
 def test_scenario_round_trips_through_yaml():

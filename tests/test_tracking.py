@@ -61,7 +61,8 @@ def test_trajectory_csv_has_the_reference_columns(tmp_path):
 def test_a_hover_reference_is_regulation():
     """!Hover at the target is today's regulation: the same run to round-off."""
     a = load_scenario(None)
-    b = load_scenario(data="reference: !Hover {position: [0.0, 0.0, 0.0]}\n")
+    b = load_scenario(data=(ROOT / "diagrams/thesis/fig5_2_rotation_upside_down.yaml")
+                      .read_text() + "reference: !Hover {position: [0.0, 0.0, 0.0]}\n")
     ra, rb = run(a, duration=4.0, progress=False), run(b, duration=4.0, progress=False)
     n = min(len(ra.t), len(rb.t))
     assert np.max(np.abs(ra.x[-1] - rb.x[-1])) < 1e-6

@@ -46,9 +46,11 @@ from se3drake.scenarios.path import (PathScenario, PathScenarioError, bound_warn
                                      validate_path_scenario)
 from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario, validate
 from se3drake.scenarios.validation import read_scenario_text
+from se3drake.scenarios.vehicles import check_not_vehicle_file
 from se3drake.reports.delay_margin_report import write_report as write_delay_margin_report
 from se3drake.reports.formation_analysis_report import write_delay_report
 from se3drake.studies.delay_margin import delay_margin_report, parse_scale_gains
+from se3drake.studies.design_check import design_warning
 from se3drake.studies.formation_analysis import delay_margin_formation, linearize_formation
 from se3drake.studies.stability import linearize_scenario
 
@@ -161,6 +163,13 @@ class PositionLoopKind(ScenarioKind):
         return (f"running {sc.name} for {T:g} s ({sc.vehicle.representation} plant, "
                 f"{type(sc.translational).__name__} -> {type(sc.extraction).__name__} -> "
                 f"{type(sc.tracker).__name__})")
+
+    def warnings(self, sc):
+        """The design check (:func:`se3drake.studies.design_check.design_warning`): one
+        line when the attitude loop is far faster than max_step and the actuators
+        follow, or far slower than the translational loop, with the gains that fit."""
+        w = design_warning(sc)
+        return (w,) if w else ()
 
     def run(self, sc, *, duration=None, backend=None, max_wall_time=None, progress=None,
             partial=True):
@@ -352,9 +361,12 @@ _BY_NAME = {k.name: k for k in KINDS}
 def kind_of_file(path) -> ScenarioKind:
     """The kind of the scenario file ``path`` (None: the embedded default, a position
     loop).  A path that is not a readable file is left to the position loader, whose
-    messages name what is wrong with it."""
+    messages name what is wrong with it.  A vehicle file is refused here, for every
+    verb: an InputError saying what it is and how a scenario uses it
+    (:func:`se3drake.scenarios.vehicles.check_not_vehicle_file`)."""
     if path is None or not Path(path).is_file():
         return _BY_NAME["position"]
+    check_not_vehicle_file(path)
     return _BY_NAME[scenario_kind(read_scenario_text(path))]
 
 

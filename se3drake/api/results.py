@@ -26,6 +26,7 @@ from se3drake.reports.delay_margin_report import write_report as write_delay_mar
 from se3drake.reports.montecarlo_report import write_report as write_montecarlo
 from se3drake.reports.robustness_report import write_report as write_robustness
 from se3drake.reports.stability_report import write_report as write_stability
+from se3drake.run.tables import csv_rows
 
 
 def complex_array(pairs) -> Optional[np.ndarray]:
@@ -81,8 +82,9 @@ class SimulationResult:
                     + [f"Omega{i}" for i in range(3)] + ["u1", "tau1", "tau2", "tau3"])
             data = np.column_stack([self.t, self.x, self.v, self.R.reshape(-1, 9),
                                     self.Omega, self.u])
-            np.savetxt(d / "trajectory.csv", data, delimiter=",", header=",".join(cols),
-                       comments="", fmt="%.10g")
+            table = csv_rows(cols, data)              # at most SE3DRAKE_MAX_CSV_SIZE
+            (d / "trajectory.csv").write_text(table.text)
+            table.note(summary)
             (d / "summary.json").write_text(strict_json(summary))
         write_staged(out, write, summary_name="summary.json")
         return summary

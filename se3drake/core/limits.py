@@ -23,6 +23,10 @@ name                   default      what it bounds
                                     with what it logged; ``simulation.max_log_memory``
                                     lowers it per scenario
 ``MAX_FILE_SIZE``      10 MB        bytes of one scenario or vehicle file
+``MAX_CSV_SIZE``       50 MB        bytes of one run's ``trajectory.csv``: a run that
+                                    logged more writes every k-th sample (the first
+                                    and the last kept; the summary is computed from
+                                    every sample and says ``trajectory_csv.every``)
 =====================  ===========  ===============================================
 
 Unlike the others, ``MAX_LOG_MEMORY`` is a budget checked during the run (by
@@ -46,6 +50,7 @@ DEFAULTS = {
     "SAMPLE_CHUNK": 1000,
     "MAX_LOG_MEMORY": float(128 * 2 ** 20),
     "MAX_FILE_SIZE": 10e6,
+    "MAX_CSV_SIZE": 50e6,
 }
 
 

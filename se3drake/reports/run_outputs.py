@@ -17,7 +17,7 @@ from se3drake.run.path_run import CSV_COLUMNS, PathRunResult, _rotations, summar
 from se3drake.run.simulate import RunResult
 from se3drake.scenarios.tracking import reference_positions
 from se3drake.run.summary import _gyro_bias, summarize
-from se3drake.run.tables import csv_text, output_dir, trajectory_table
+from se3drake.run.tables import csv_rows, output_dir, trajectory_table
 from se3drake.scenarios.common import _first_line
 from se3drake.scenarios.formation import reference_position
 
@@ -116,15 +116,17 @@ def write_formation_outputs(res: FormationRunResult, out_dir, plots=True, meshca
     stream = sys.stderr if stream is None else stream
     out = output_dir(out_dir, force)
     try:
-        files = ["summary.json"]
+        files, table = ["summary.json"], None
         if csv:
-            cols, data = formation_trajectory_table(res)
-            out.write_text("trajectory.csv", csv_text(cols, data))
+            table = csv_rows(*formation_trajectory_table(res))
+            out.write_text("trajectory.csv", table.text)
             files.insert(0, "trajectory.csv")
         for name, text in (extra or {}).items():
             out.write_text(name, text)
             files.append(name)
         summary = summarize_formation(res)
+        if table is not None:
+            table.note(summary)
         if plots and len(res.t) >= 2:
             _draw_figures(out, files, summary, stream,
                           lambda d: plot_formation_run(d, res), "formation.png")
@@ -159,8 +161,9 @@ def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, f
         R = _rotations(X)
         data = np.column_stack([res.t, X[:, 0:6], R.reshape(-1, 9), X[:, 9:12], res.u,
                                 X[:, 6:9], res.u[:, 0], res.zeta_dot, res.h])
-        out.write_text("trajectory.csv", csv_text(CSV_COLUMNS, data))
-        summary = summarize_path(res)
+        table = csv_rows(CSV_COLUMNS, data)
+        out.write_text("trajectory.csv", table.text)
+        summary = table.note(summarize_path(res))
         files = ["trajectory.csv", "summary.json"]
         if plots and len(res.t) >= 2:
             _draw_figures(out, files, summary, stream, lambda d: plot_path_run(d, res),
@@ -225,9 +228,9 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
     Every file is staged and renamed into place, ``summary.json`` last."""
     out = output_dir(out_dir, force)
     try:
-        cols, data = trajectory_table(res)
-        out.write_text("trajectory.csv", csv_text(cols, data))
-        summary = summarize(res)
+        table = csv_rows(*trajectory_table(res))
+        out.write_text("trajectory.csv", table.text)
+        summary = table.note(summarize(res))
         stage = out.staging
         if plots and len(res.t) >= 2:
             # deferred: se3drake.reports.plots imports matplotlib

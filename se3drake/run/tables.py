@@ -1,11 +1,16 @@
-"""A run's trajectory as CSV: the columns, the trajectory, actuator and estimator tables
-and the output folder.
+"""A run's trajectory as CSV: the columns, the trajectory, actuator and estimator tables,
+the bounded CSV text (:func:`csv_rows`: at most ``SE3DRAKE_MAX_CSV_SIZE`` bytes) and the
+output folder.
 """
 
 from __future__ import annotations
 
+import math
+from typing import Any, Dict, NamedTuple
+
 import numpy as np
 
+from se3drake.core.limits import limit
 from se3drake.core.outputs import OutputDir, atomic_write_text, prepare
 from se3drake.run.simulate import RunResult
 from se3drake.scenarios.tracking import reference_positions
@@ -65,10 +70,75 @@ def actuator_table(res: RunResult):
         e["clipped"]])
 
 
-def csv_text(cols, data) -> str:
+class CsvTable(NamedTuple):
+    """A trajectory's CSV text and how it was decimated (:func:`csv_rows`)."""
+    text: str
+    #: every k-th logged sample was written (1: all of them).
+    every: int
+    #: rows written (without the header) and rows logged.
+    rows: int
+    logged: int
+    #: the byte budget the text was kept within.
+    max_bytes: float
+
+    def note(self, summary: Dict[str, Any]) -> Dict[str, Any]:
+        """``summary`` with ``trajectory_csv`` (rows, logged_samples, every, max_bytes)
+        and a line in ``warnings`` when the table was decimated; unchanged when every
+        sample was written."""
+        if self.every == 1:
+            return summary
+        summary["trajectory_csv"] = {"rows": self.rows, "logged_samples": self.logged,
+                                     "every": self.every, "max_bytes": self.max_bytes}
+        summary["warnings"] = list(summary.get("warnings", [])) + [
+            f"trajectory.csv keeps 1 in {self.every} of the {self.logged} logged samples "
+            f"({self.rows} rows, the first and the last included) to stay within "
+            f"{self.max_bytes / 1e6:g} MB (SE3DRAKE_MAX_CSV_SIZE raises it; "
+            "simulation.log_period > 0 logs less); the summary is computed from every "
+            "sample"]
+        return summary
+
+
+def _format(cols, rows) -> str:
     lines = [",".join(cols)]
-    lines += [",".join(f"{v:.10g}" for v in row) for row in data]
+    lines += [",".join(f"{v:.10g}" for v in row) for row in rows]
     return "\n".join(lines) + "\n"
+
+
+def _every(n, k):
+    """Indices 0, k, 2k, ... and n - 1 of n rows."""
+    return np.unique(np.r_[np.arange(0, n, k), n - 1]) if n else np.arange(0)
+
+
+def csv_rows(cols, data, max_bytes=None) -> CsvTable:
+    """The CSV text of ``data`` (rows) under ``cols``, at most ``max_bytes`` long (None:
+    the ceiling ``SE3DRAKE_MAX_CSV_SIZE``, 50 MB, :mod:`se3drake.core.limits`).
+
+    A run that logged more rows than fit (every integrator step of a stiff loop: a
+    row of a vehicle with rotors is about 0.5 kB) is decimated by row: every k-th row,
+    the first and the last always kept, k the smallest that fits (from the mean width
+    of 256 rows spread over the run, checked on the text).  Only the file is
+    decimated: the summary and the figures use every logged sample."""
+    data = np.asarray(data, dtype=float).reshape(len(data), -1) if len(data) else \
+        np.zeros((0, len(cols)))
+    cap = float(limit("MAX_CSV_SIZE") if max_bytes is None else max_bytes)
+    n = len(data)
+    head = len(",".join(cols)) + 1
+    k = 1
+    if n:
+        sample = data[np.unique(np.linspace(0, n - 1, min(n, 256)).astype(int))]
+        width = (len(_format(cols, sample)) - head) / len(sample)
+        k = max(1, math.ceil(n * width / max(cap - head, 1.0)))
+    while True:
+        idx = _every(n, k)
+        text = _format(cols, data[idx] if k > 1 else data)
+        if len(text) <= cap or len(idx) <= 2:
+            return CsvTable(text, k, len(idx), n, cap)
+        k = max(k + 1, math.ceil(k * len(text) / cap))
+
+
+def csv_text(cols, data, max_bytes=None) -> str:
+    """The text of :func:`csv_rows` (decimated past ``SE3DRAKE_MAX_CSV_SIZE``)."""
+    return csv_rows(cols, data, max_bytes).text
 
 
 def write_csv(path, cols, data):

@@ -18,7 +18,10 @@ _J_TABLE_5_1 = [[1.2416, 0.0, 0.0], [0.0, 1.2416, 0.0], [0.0, 0.0, 1.2416]]
 
 @dataclass
 class Vehicle:
-    """Physical parameters (Table 5.1) and the plant's attitude representation."""
+    """Physical parameters and the plant's attitude representation.
+
+    Defaults (a key the file omits): Table 5.1's vehicle, ``mass`` 2 kg, ``inertia``
+    1.2416 I kg m^2, ``gravity`` 9.81 m/s^2, ``representation`` rotation_matrix."""
     mass: float = 2.0
     inertia: list[list[float]] = field(default_factory=lambda: copy.deepcopy(_J_TABLE_5_1))
     gravity: float = STANDARD_GRAVITY
@@ -30,12 +33,16 @@ class Vehicle:
 class Simulation:
     """Integration settings.
 
-    Attributes:
-        duration: simulated time (s).
-        integrator: a Drake integrator scheme name (``runge_kutta3``, ``runge_kutta5``, ...).
-        accuracy: the error-controlled integrator's target accuracy.
-        max_step: largest step (s).
-        log_period: logging period (s); 0 logs every integrator step.
+    Attributes (defaults in brackets):
+        duration: simulated time (s) [20].
+        integrator: a Drake integrator scheme name (``runge_kutta3``, ``runge_kutta5``,
+            ...) [runge_kutta3].
+        accuracy: the error-controlled integrator's target accuracy [1e-4].
+        max_step: largest step (s) [0.1].
+        log_period: logging period (s); 0 logs every integrator step [0].  The summary
+            is computed from every logged sample; ``trajectory.csv`` holds at most
+            ``SE3DRAKE_MAX_CSV_SIZE`` bytes (50 MB), every k-th sample when the run
+            logged more (:func:`se3drake.run.tables.csv_rows`).
         backend: ``compiled`` (the continuous part of the loop generated as one
             compiled block, :mod:`se3drake.run.compiled`) or ``diagram`` (every block a
             Python LeafSystem); the same steps and results to round-off.

@@ -100,7 +100,10 @@ from se3drake.scenarios.vehicles import dump_yaml, expand_vehicle, load_yaml
 
 @dataclass
 class FormationInitial:
-    """A member's initial state; ``attitude`` (rows), ``euler`` or ``quaternion``."""
+    """A member's initial state; ``attitude`` (rows), ``euler`` or ``quaternion``.
+
+    Defaults (a key the file omits): at the origin, upright (none of ``attitude``,
+    ``euler``, ``quaternion``: the identity) and at rest (zero velocity and rate)."""
     position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     attitude: Optional[list[list[float]]] = None
@@ -111,6 +114,9 @@ class FormationInitial:
 
 @dataclass
 class FormationMember:
+    """One vehicle of the formation.  Defaults (a key the entry omits): Table 5.1's
+    vehicle, :class:`FormationInitial`'s state (upright, at rest), offset 0, the
+    rotation-matrix extraction and tracker (5.3) with their defaults, k_manifold 10."""
     vehicle: Vehicle = field(default_factory=Vehicle)
     initial: FormationInitial = field(default_factory=FormationInitial)
     offset: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -154,6 +160,10 @@ class LinkDelay:
 
 @dataclass
 class FormationScenario:
+    """N vehicles on a graph (module doc).  Defaults (a key the file omits): ``name`` the
+    file's stem (``formation`` for YAML text without a file), ``description`` empty, a
+    leader-follower graph, the gains of Table 5.2, the target at the origin, no
+    reference, no link delay, the single scenarios' run settings."""
     name: str = "formation"
     description: str = ""
     vehicles: list[FormationMember] = field(default_factory=list)
@@ -471,6 +481,8 @@ def load_formation(filename=None, *, data=None) -> FormationScenario:
     except Exception as e:  # noqa: BLE001 - yaml_load_typed raises RuntimeError/ValueError
         located = locate_schema_error(text, FormationScenario)
         raise FormationScenarioError(f"{where}: {located or _first_line(e)}") from e
+    if filename is not None and "name" not in doc:
+        sc.name = Path(filename).stem            # a file without a name: its stem
     try:
         validate_formation(sc)
     except InputError as e:

@@ -47,6 +47,7 @@ import dataclasses
 import math
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import List, Optional
 
 import numpy as np
@@ -70,7 +71,7 @@ from se3drake.blocks.path_following.paths import (
 from se3drake.core.errors import InputError
 from se3drake.core.limits import check_magnitude
 from se3drake.scenarios.common import Simulation, _first_line, locate_schema_error
-from se3drake.scenarios.kinds import is_path_scenario_text
+from se3drake.scenarios.kinds import is_path_scenario_text, top_level_keys
 from se3drake.scenarios.validation import (
     BACKENDS,
     MAGNITUDE_UNITS,
@@ -161,9 +162,16 @@ class Poles:
 
 @dataclass
 class PathInitial:
+    """Initial state: position, velocity, ZYX Euler angles (roll, pitch, yaw; rad), body
+    rate, thrust zeta and its rate.
+
+    Defaults (a key the file omits): ``position`` (0, 10, 20) m (a point of the default
+    circle), the vehicle level (``euler`` 0) and at rest (``velocity``,
+    ``angular_velocity`` and ``zeta_dot`` 0), ``zeta`` = m g (hover thrust).  Figure
+    3.4's tilted, moving start is given by its file (and :func:`default_path_scenario`)."""
     position: List[float] = field(default_factory=lambda: [0.0, 10.0, 20.0])
-    velocity: List[float] = field(default_factory=lambda: [-1.0, 0.0, 0.0])
-    euler: List[float] = field(default_factory=lambda: [np.pi / 8, np.pi / 8, np.pi / 2])
+    velocity: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    euler: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     angular_velocity: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     zeta: Optional[float] = None          # default m g
     zeta_dot: float = 0.0
@@ -171,6 +179,13 @@ class PathInitial:
 
 @dataclass
 class PathScenario:
+    """A path-following scenario (Section 3.3).
+
+    Defaults (a key the file omits): ``name`` the file's stem (``path_following`` for
+    YAML text without a file), ``description`` empty, ``vehicle`` Table 3.2's, ``path``
+    the circle r = 10 m at x3 = 20 m at 3 m/s, ``poles`` the law's defaults,
+    ``initial`` level and at rest on the circle (:class:`PathInitial`), ``simulation``
+    60 s at accuracy 1e-6 (otherwise :class:`~se3drake.scenarios.common.Simulation`'s)."""
     name: str = "path_following"
     description: str = ""
     vehicle: PathVehicle = field(default_factory=PathVehicle)
@@ -180,6 +195,16 @@ class PathScenario:
     initial: PathInitial = field(default_factory=PathInitial)
     simulation: Simulation = field(
         default_factory=lambda: Simulation(duration=60.0, accuracy=1.0e-6))
+
+
+def default_path_scenario() -> PathScenario:
+    """What :func:`load_path_scenario` gives without a file: Figure 3.4's circle from
+    its tilted, moving start (velocity (-1, 0, 0) m/s, roll = pitch = pi/8, yaw = pi/2),
+    as the schema's defaults were before they became neutral."""
+    sc = PathScenario()
+    sc.initial.velocity = [-1.0, 0.0, 0.0]
+    sc.initial.euler = [np.pi / 8, np.pi / 8, np.pi / 2]
+    return sc
 
 
 class PathScenarioError(InputError):
@@ -286,7 +311,7 @@ def load_path_scenario(filename=None, *, data=None) -> PathScenario:
             grammar (the file, the scenario and the key are named).
     """
     if filename is None and data is None:
-        return PathScenario()
+        return default_path_scenario()
     where = str(filename) if filename is not None else "<yaml string>"
     try:
         if filename is not None:
@@ -304,6 +329,8 @@ def load_path_scenario(filename=None, *, data=None) -> PathScenario:
             located = ("is not a path-following scenario (it has no top-level 'path:' key): "
                        + (located or _first_line(e)))
         raise PathScenarioError(f"{where}: {located or _first_line(e)}") from e
+    if filename is not None and "name" not in top_level_keys(text):
+        sc.name = Path(filename).stem           # a file without a name: its stem
     try:
         validate_path_scenario(sc)
     except ProfileExpressionError as e:

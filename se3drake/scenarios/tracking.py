@@ -7,10 +7,15 @@ value, so swapping a block is editing one line::
     translational: !NestedSaturation {M1: [2, 2, 2], M2: [5, 5, 5]}
     translational: !SaturatedPD {kx: [1, 1, 1], kv: [2, 2, 2]}
 
-The defaults of :class:`Scenario` are the embedded default scenario: the
-thesis's Figure 5.2 case (rotation matrices, vehicle initially upside down,
-Tables 5.1-5.2, gains of Section 5.4.1).  Unknown keys and wrong types fail
-with the file and the key named.
+A key a file omits takes the default of its dataclass, stated in each docstring: the
+vehicle of Table 5.1, upright (identity attitude) and at rest (zero velocity and
+rate) at (1, 1, 1) m, the target at the origin, the thesis's blocks with the gains of
+Table 5.2 and Section 5.4.1, the scenario named after the file (its stem) with an empty
+description.  The *embedded default scenario*, run when no file is given
+(``se3drake simulate`` without an argument, ``load_scenario(None)``), is the thesis's
+Figure 5.2 case (:func:`figure_5_2`: vehicle initially upside down); no file inherits
+its name, description or attitude.  Unknown keys and wrong types fail with the file
+and the key named.
 """
 
 from dataclasses import dataclass, field
@@ -62,17 +67,27 @@ from se3drake.scenarios.validation import (
     duration_key,
     read_scenario_text,
 )
-from se3drake.scenarios.vehicles import expand_vehicle_text
+from se3drake.scenarios.vehicles import check_not_vehicle_file, expand_vehicle_text
+
+
+#: the attitude of Figure 5.2's case 2 (upside down: R = diag(1, -1, -1)).
+UPSIDE_DOWN = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
 
 
 @dataclass
 class InitialCondition:
     """Initial state (Section 5.4).  ``attitude`` is a rotation matrix (rows);
-    ``quaternion`` (scalar first), when given, sets the quaternion plant's sign."""
+    ``quaternion`` (scalar first), when given, sets the quaternion plant's sign.
+
+    Defaults (a key the file omits): ``position`` (1, 1, 1) m (Section 5.4's x0),
+    ``velocity`` 0, ``attitude`` the identity (upright), ``angular_velocity`` 0,
+    ``quaternion`` none (the plant's from ``attitude``: eta >= 0), ``actuator_state``
+    the actuator's hover equilibrium.  Figure 5.2's upside-down start is
+    :data:`UPSIDE_DOWN`, given by its file (and by :func:`figure_5_2`), never a default."""
     position: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
     velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     attitude: list[list[float]] = field(
-        default_factory=lambda: [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+        default_factory=lambda: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     quaternion: Optional[list[float]] = None
     angular_velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     #: actuator states (rotor speeds, ...) in the order of the actuator's
@@ -98,10 +113,18 @@ class ControllerModel:
 
 @dataclass
 class Scenario:
-    """One closed loop of Figure 4.1 and how to run it (defaults: Figure 5.2's case)."""
-    name: str = "fig5_2_rotation_upside_down"
-    description: str = ("Thesis Figure 5.2: rotation-matrix loop, case 2 (vehicle initially "
-                        "upside down, desired heading (1, 0, 0)).")
+    """One closed loop of Figure 4.1 and how to run it.
+
+    Defaults (a key the file omits): ``name`` the file's stem (``scenario`` for YAML text
+    without a file), ``description`` empty, ``vehicle`` Table 5.1's (2 kg, J = 1.2416 I
+    kg m^2, g = 9.81, rotation-matrix plant), ``initial`` upright and at rest at
+    (1, 1, 1) m (:class:`InitialCondition`), ``target_position`` the origin,
+    ``translational`` (5.1) with Table 5.2's gains, ``extraction`` rotation matrices
+    with the heading (1, 0, 0), ``tracker`` (5.3) with Section 5.4.1's gains,
+    ``simulation`` :class:`~se3drake.scenarios.common.Simulation`'s, and none of the
+    optional blocks.  The embedded default scenario (no file) is :func:`figure_5_2`."""
+    name: str = "scenario"
+    description: str = ""
     vehicle: Vehicle = field(default_factory=Vehicle)
     initial: InitialCondition = field(default_factory=InitialCondition)
     target_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -139,16 +162,46 @@ class ScenarioError(InputError):
     """A scenario file that does not fit the schema, or whose values break a condition."""
 
 
+#: the embedded default scenario's name and description (:func:`figure_5_2`).
+FIGURE_5_2_NAME = "fig5_2_rotation_upside_down"
+FIGURE_5_2_DESCRIPTION = ("Thesis Figure 5.2: rotation-matrix loop, case 2 (vehicle initially "
+                          "upside down, desired heading (1, 0, 0)).")
+
+
+def figure_5_2() -> Scenario:
+    """The embedded default scenario: the thesis's Figure 5.2 case (rotation matrices,
+    vehicle initially upside down, Tables 5.1-5.2, gains of Section 5.4.1), what
+    ``se3drake simulate`` runs without a file; the scenario of
+    ``diagrams/thesis/fig5_2_rotation_upside_down.yaml`` (``tests/test_scenarios.py``).
+    The schema's defaults differ from it only in the name, the description and the
+    attitude (upright)."""
+    sc = Scenario(name=FIGURE_5_2_NAME, description=FIGURE_5_2_DESCRIPTION)
+    sc.initial.attitude = [list(row) for row in UPSIDE_DOWN]
+    return sc
+
+
+def _name_from_file(sc: Scenario, text: str, path):
+    """A file without a ``name:`` key is named after its stem."""
+    if path is not None and "name" not in top_level_keys(text):
+        sc.name = Path(path).stem
+    return sc
+
+
 def load_scenario(path=None, *, data=None) -> Scenario:
-    """Load a scenario from a YAML file (or a YAML string ``data``); None gives the default.
+    """Load a scenario from a YAML file (or a YAML string ``data``); None gives the
+    embedded default, :func:`figure_5_2`.  A key the text omits takes the schema's
+    default (:class:`Scenario`: upright, at rest, named after the file).
 
     Raises:
-        ScenarioError: naming the file and the offending key or value.
+        ScenarioError: naming the file and the offending key or value (a vehicle file
+            is refused: it is not a scenario).
     """
     if path is None and data is None:
-        return Scenario()
+        return figure_5_2()
     where = str(path) if path is not None else "<yaml string>"
     try:
+        if path is not None:
+            check_not_vehicle_file(path)
         text = read_scenario_text(path) if path is not None else data
         if path is None:
             check_yaml_document(text, where)
@@ -176,6 +229,7 @@ def load_scenario(path=None, *, data=None) -> Scenario:
     except Exception as e:  # noqa: BLE001 - yaml_load_typed raises RuntimeError/ValueError
         located = locate_schema_error(text, Scenario)
         raise ScenarioError(f"{where}: {located or _first_line(e)}") from e
+    _name_from_file(sc, text, path)
     try:
         validate(sc)
     except ValueError as e:
@@ -374,7 +428,7 @@ def load_robustness(path=None, *, data=None) -> Tuple[Scenario, RobustnessSpec]:
         sc = load_scenario(data=rest)
     except ScenarioError as e:
         raise ScenarioError(str(e).replace("<yaml string>", where, 1)) from e
-    return sc, spec
+    return _name_from_file(sc, rest, path), spec
 
 
 def target_function(scenario: Scenario):

@@ -242,6 +242,7 @@ def check_simulation(s, key="simulation", duration=None):
         raise InputError(f"{key}.max_steps must be a positive integer, got {ms!r}")
     mm = getattr(s, "max_log_memory", None)
     top = limit("MAX_LOG_MEMORY")        # a malformed SE3DRAKE_MAX_LOG_MEMORY: now
+    limit("MAX_CSV_SIZE")                # (and SE3DRAKE_MAX_CSV_SIZE), not after the run
     if mm is not None:
         if isinstance(mm, bool) or not (math.isfinite(mm) and mm > 0):
             raise InputError(f"{key}.max_log_memory must be a finite number > 0 (bytes), "

@@ -227,15 +227,93 @@ def _read_mapping(path):
 
 
 def is_vehicle_file(path):
-    """True when ``path`` is a YAML mapping with a ``vehicle`` key and no top-level keys
-    other than :data:`VEHICLE_FILE_KEYS` (a scenario file has ``name``, ``tracker``, ...).
-    For the globs over ``diagrams/**/*.yaml`` that expect scenarios."""
+    """True when ``path`` is a YAML mapping with a ``vehicle`` key holding a mapping (the
+    parameters, or an ``include``) and no top-level keys other than
+    :data:`VEHICLE_FILE_KEYS` (a scenario file has ``name``, ``tracker``, ...; a scenario
+    of only ``vehicle: crazyflie`` names a vehicle, it is not one).  For the globs over
+    ``diagrams/**/*.yaml`` that expect scenarios, and for the verbs, which refuse a
+    vehicle file (:func:`check_not_vehicle_file`)."""
     try:
         doc = _read_mapping(path)
     except ValueError:
         return False
-    return (isinstance(doc, dict) and "vehicle" in doc
+    return (isinstance(doc, dict) and isinstance(doc.get("vehicle"), dict)
             and all(k in VEHICLE_FILE_KEYS for k in doc))
+
+
+def _scenario_using(name):
+    """A shipped scenario that includes the library vehicle ``name`` (its library name,
+    e.g. ``vehicles/hover_crazyflie``), or None."""
+    pattern = re.compile(rf"^vehicle:\s*(?:{re.escape(name)}\s*(?:#.*)?$|\{{\s*include:\s*"
+                         rf"{re.escape(name)}\b)", re.M)
+    for p in sorted(DIAGRAMS.rglob("*.yaml")):
+        try:
+            if pattern.search(p.read_text(encoding="utf-8")):
+                return p.relative_to(DIAGRAMS).with_suffix("").as_posix()
+        except (OSError, UnicodeDecodeError):
+            continue
+    return None
+
+
+#: a block-style top-level key (column 0): ``name:``, ``tracker: !ModifiedTrace``, ...
+_BLOCK_KEY = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)[ \t]*:(?:[ \t]|$)", re.M)
+
+
+def _in_library(p: Path) -> bool:
+    """``p`` is in the vehicles folder (a vehicle file there is one of :func:`vehicle_names`)."""
+    try:
+        return (p.resolve().parent == _vehicles_dir().resolve()
+                and p.suffix == ".yaml" and bool(_NAME.fullmatch(p.stem)))
+    except (OSError, RuntimeError):
+        return False
+
+
+def defines_vehicle(path) -> bool:
+    """True when ``path`` is a vehicle file in the sense of the verbs: one of the
+    library's vehicle files (:func:`vehicle_names`), or a file of only
+    :data:`VEHICLE_FILE_KEYS` whose ``vehicle:`` defines a body (both ``mass`` and
+    ``inertia``, no ``include``), as the library's do.  A scenario that only overrides
+    part of the default vehicle (``vehicle: {mass: 3.0}``) or names one
+    (``vehicle: crazyflie``, ``vehicle: {include: hummingbird, mass: 0.7}``) is a
+    scenario, not a vehicle file."""
+    if path is None:
+        return False
+    try:
+        head = read_file_bytes(path, "scenario file").decode("utf-8", "replace")
+    except InputError:
+        return False                  # the scenario loader says what is wrong with it
+    if any(m.group(1) not in VEHICLE_FILE_KEYS for m in _BLOCK_KEY.finditer(head)):
+        return False                  # a block-style top-level key of a scenario: no parse
+    if not is_vehicle_file(path):
+        return False
+    if _in_library(Path(path)):
+        return True
+    try:
+        body = _read_mapping(path)["vehicle"]
+    except (ValueError, KeyError, TypeError):
+        return False
+    return "mass" in body and "inertia" in body and "include" not in body
+
+
+def check_not_vehicle_file(path):
+    """InputError when ``path`` is a vehicle file (:func:`defines_vehicle`) given where a
+    scenario is expected: it says what the file is and how a scenario uses it (a vehicle
+    file holds no controller, no initial state and no run settings; run as a scenario it
+    would fly the default scenario's gains)."""
+    if not defines_vehicle(path):
+        return
+    p = Path(path)
+    in_library = _in_library(p)
+    if in_library:
+        how = f"`vehicle: {p.stem}`"
+        example = _scenario_using(p.stem)
+        if example is not None:
+            how += f" (as {example} does)"
+    else:
+        how = (f"`vehicle: {p.name}` (a path relative to the scenario's folder) or "
+               f"`vehicle: {{include: {p.name}}}`")
+    raise InputError(f"{path} is a vehicle file, not a scenario: use it from a scenario "
+                     f"with {how}")
 
 
 def vehicle_names():

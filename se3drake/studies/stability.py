@@ -274,22 +274,13 @@ def _predicted_poles(scenario: Scenario, J):
     check_finite(poles, "the translational design's linearised poles", scenario,
                  ("translational", "vehicle", "drag"))
     st = scenario.tracker.check()
-    if st.representation == "quaternion":
-        # +K_Q nu(Q) (the printed sign) linearises to a negative stiffness.
-        K = (-0.5 if st.sign == "printed" else 0.5) * st.KQ * np.eye(3)
-        D = st.KOmega * np.eye(3)
-    elif type(st).__name__ == "LeeGeometric":     # e_R = theta + O(theta^2)
-        K = st.KR * np.eye(3)
-        D = st.KOmega * np.eye(3)
-    elif hasattr(st, "KR") and hasattr(st, "a"):
-        a = np.asarray(st.a, dtype=float)
-        K = st.KR * np.diag(a.sum() - a)
-        D = st.KOmega * np.eye(3)
-    elif hasattr(st, "linear_gains"):              # J s^2 + K_Omega s + K (Euler tracker)
-        K, kO = st.linear_gains()
-        D = np.asarray(kO, dtype=float) * np.eye(3)
-    else:
+    if not hasattr(st, "linear_gains"):
         return None
+    # J s^2 + K_Omega s + K per tracker: (5.3) K_R diag(A - a_i); Wen's K_Q/2 (the
+    # printed sign: -K_Q/2, a negative stiffness); Lee's k_R (e_R = theta + O(theta^2));
+    # the Euler tracker's K3.
+    K, kO = st.linear_gains()
+    D = np.asarray(kO, dtype=float) * np.eye(3)
     Jinv = np.linalg.inv(J)
     Aatt = np.block([[np.zeros((3, 3)), np.eye(3)], [-Jinv @ K, -Jinv @ D]])
     check_finite(Aatt, "the linearised attitude error dynamics J^-1 (K, K_Omega)", scenario,

@@ -167,6 +167,12 @@ class ModifiedTrace:
         self._A = np.diag(a)
         return self
 
+    def linear_gains(self):
+        """(K, K_Omega) of the error dynamics linearised at (I, 0), J theta'' + K_Omega
+        theta' + K theta = 0: K = K_R diag(A - a_i), A = a_1 + a_2 + a_3 (both forms)."""
+        a = np.asarray(self.a, dtype=float)
+        return self.KR * np.diag(a.sum() - a), self.KOmega
+
     def potential(self, R):
         """The attitude part of W: sum_i a_i (1 - e_i . R e_i)."""
         return float(np.sum(self._a * (1.0 - np.diag(np.asarray(R, float)))))
@@ -213,6 +219,11 @@ class QuaternionPD:
         self._s = 1.0 if self.sign == "printed" else -1.0
         self._short_way = self.sign == "short_way"
         return self
+
+    def linear_gains(self):
+        """(K, K_Omega) of the error dynamics linearised at (Q, Omega) = (I, 0), where
+        nu(Q) = theta/2: K = K_Q/2 I (-K_Q/2 I with the printed sign, a saddle)."""
+        return (-0.5 if self.sign == "printed" else 0.5) * self.KQ * np.eye(3), self.KOmega
 
     def torque(self, Q, Omega):
         """tau_d(Q, Omega)."""

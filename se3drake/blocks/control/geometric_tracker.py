@@ -85,6 +85,11 @@ class LeeGeometric:
                              f"KOmega={self.KOmega}")
         return self
 
+    def linear_gains(self):
+        """(K, K_Omega) of J dOmegat/dt = -k_R e_R - k_Omega Omegat linearised
+        (e_R = theta + O(theta^2)): K = k_R I."""
+        return self.KR * np.eye(3), self.KOmega
+
     def control(self, reference, R, Omega, J):
         """(f, M) of Lee eqs. (15)-(16) from the reference (u1, R_d, Omega_d, dOmega_d/dt)."""
         u1, Rd, Wd, Wd1 = reference

@@ -143,4 +143,5 @@ def main(args) -> int:
     return EXIT_OK
 
 
-__all__ = ["main", "add_parser", "check_options", "SHOWN"]
+__all__ = [
+    "main", "check_options", "SHOWN"]

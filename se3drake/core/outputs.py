@@ -488,10 +488,10 @@ def file_verbs(folder) -> Dict[str, str]:
     return _read_owners(Path(folder))
 
 
-__all__ = ["MANIFEST", "OutputDir", "prepare", "strict_json", "atomic_write_text",
-           "atomic_write_bytes", "check_out_path", "own_files", "file_verbs", "write_staged",
-           "InputError", "UNKNOWN",
-           "report_path", "checkout_root"]
+__all__ = [
+    "MANIFEST", "OutputDir", "prepare", "strict_json", "atomic_write_text",
+    "atomic_write_bytes", "check_out_path", "own_files", "file_verbs", "write_staged",
+    "InputError", "UNKNOWN"]
 
 
 def summary_status(status: str, reason: Optional[str] = None) -> Dict[str, Any]:

@@ -30,7 +30,6 @@ from typing import Any, Dict, List
 
 import numpy as np
 
-from se3drake.core.files import analysis_dir
 from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare, strict_json
 from se3drake.reports.montecarlo_report import write_failures
 from se3drake.scenarios.robustness import UNITS, RobustnessSpec

@@ -557,7 +557,6 @@ def setup_for(summary: Dict[str, Any], scenario: Scenario, spec: RobustnessSpec
                            bool(summary.get("random_attitude")), **kw)
 
 
-__all__ = ["SweepChain", "sweep", "attitude_bias_factor", "corrected_offset", "RobustnessSpec", "RobustnessSetup", "PARAMETERS", "load_robustness",
-           "split_robustness", "parse_spec", "parse_vary", "with_overrides", "run_robustness",
-           "summarize", "setup_for", "steady_offset", "force_for_offset", "holding_limit",
-           "nominal_model"]
+__all__ = [
+    "RobustnessSpec", "RobustnessSetup", "run_robustness", "summarize", "setup_for",
+    "nominal_model"]

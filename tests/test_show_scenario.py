@@ -77,7 +77,7 @@ def test_show_scenario_without_argument_is_the_embedded_default(capsys):
     for line in ("translational: !NestedSaturation", "extraction: !RotationExtraction",
                  "  heading: !ConstantHeading", "tracker: !ModifiedTrace"):
         assert f"\n{line}\n" in out
-    assert load_scenario(data=out) == Scenario()
+    assert load_scenario(data=out) == load_scenario(None)      # Figure 5.2
     for key in ("disturbance", "sensors", "estimator", "actuator", "sample_and_hold",
                 "reference", "wind", "drag", "controller_model", "robustness"):
         assert re.search(rf"^# {key}: ", out, re.M), key

@@ -2,7 +2,6 @@
 from any folder, listed by ``se3drake scenarios``; reports written under ``./analysis``
 of an installed package, never into it."""
 
-import fnmatch
 import json
 import tomllib
 from pathlib import Path
@@ -19,20 +18,20 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_wheel_ships_every_file_of_diagrams_and_every_package():
-    """pyproject's package list is every package folder, and its package data of
-    se3drake.library (mapped to diagrams/) matches every shipped YAML file."""
+    """pyproject's package list is every package folder and every folder of diagrams/
+    (mapped to se3drake.library), and the package data of each library folder is its
+    YAML files: every shipped file, nothing else there."""
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    on_disk = {p.parent.relative_to(ROOT).as_posix().replace("/", ".")
-               for p in (ROOT / "se3drake").rglob("__init__.py")}
-    assert set(conf["packages"]) == on_disk | {"se3drake.library"}
+    code = {p.parent.relative_to(ROOT).as_posix().replace("/", ".")
+            for p in (ROOT / "se3drake").rglob("__init__.py")}
+    folders = {p.parent for p in (ROOT / "diagrams").rglob("*") if p.is_file()}
+    library = {".".join(("se3drake.library",) + f.relative_to(ROOT / "diagrams").parts)
+               for f in folders}
+    assert set(conf["packages"]) == code | library
     assert conf["package-dir"] == {"se3drake.library": "diagrams"}
-    patterns = conf["package-data"]["se3drake.library"]
-    shipped = [p.relative_to(ROOT / "diagrams").as_posix()
-               for p in (ROOT / "diagrams").rglob("*") if p.is_file()]
-    assert shipped and all(p.endswith(".yaml") for p in shipped)
-    for rel in shipped:          # setuptools globs: '*' does not cross a '/'
-        assert any(fnmatch.fnmatch(rel, pat) and rel.count("/") == pat.count("/")
-                   for pat in patterns), rel
+    assert conf["package-data"] == {name: ["*.yaml"] for name in library}
+    shipped = [p for p in (ROOT / "diagrams").rglob("*") if p.is_file()]
+    assert shipped and all(p.suffix == ".yaml" for p in shipped)
 
 
 def test_scenarios_lists_every_shipped_file_with_a_description(capsys):

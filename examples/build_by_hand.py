@@ -1,8 +1,10 @@
 """Build the thesis's closed loop (Figure 4.1) by hand with Drake's DiagramBuilder.
 
 This is what ``se3drake.build_position_loop`` does for you: four systems and six
-connections.  Run: python examples/build_by_hand.py
+connections.  Run: python examples/build_by_hand.py  (SE3DRAKE_EXAMPLES_QUICK=1: 3 s, not 20 s)
 """
+
+import os
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -10,6 +12,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 import se3drake as s
+
+QUICK = os.environ.get("SE3DRAKE_EXAMPLES_QUICK", "") not in ("", "0")   # shorter runs (the tests)
 
 builder = DiagramBuilder()
 plant = builder.AddSystem(s.VehiclePlant(mass=2.0, inertia=np.diag([1.2416] * 3)))
@@ -35,7 +39,7 @@ context = simulator.get_mutable_context()
 plant.set_state(plant.GetMyContextFromRoot(context), position=[1, 1, 1],
                 attitude=np.diag([1.0, -1.0, -1.0]))
 simulator.get_mutable_integrator().set_target_accuracy(1e-4)
-simulator.AdvanceTo(20.0)
+simulator.AdvanceTo(3.0 if QUICK else 20.0)
 
 x = logger.FindLog(context).data()[0:3]
 print(f"final position {np.round(x[:, -1], 6)}, worst distance {np.linalg.norm(x, axis=0).max():.2f} m")

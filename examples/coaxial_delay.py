@@ -10,15 +10,19 @@ derivatives) and the spectral radius of that one-period map at the thesis's 0.2 
   mass ratio M/m that the model requires;
 * the attitude gain K3 halved and doubled.
 
-Run: python examples/coaxial_delay.py      (a few seconds)
+Run: python examples/coaxial_delay.py      (a few seconds; SE3DRAKE_EXAMPLES_QUICK=1: the two
+laws only, the scan stopped at the first loss of stability)
 """
 
 import copy
+import os
 from pathlib import Path
 
 from se3drake.studies.delay_margin import max_stable_delay
 from se3drake.studies.delay_margin_open_loop import open_loop
 from se3drake.scenarios.tracking import load_scenario
+
+QUICK = os.environ.get("SE3DRAKE_EXAMPLES_QUICK", "") not in ("", "0")   # shorter runs (the tests)
 
 HERE = Path(__file__).resolve().parent.parent
 base = load_scenario(HERE / "diagrams" / "thesis" / "fig6_3_coaxial_hil.yaml")
@@ -27,13 +31,13 @@ variants = {"printed law (Figure 6.3)": base}
 sc = copy.deepcopy(base)
 sc.actuator.moving_mass_law = "self_consistent"
 variants["self-consistent law"] = sc
-for f in (0.5, 2.0):
+for f in () if QUICK else (0.5, 2.0):
     sc = copy.deepcopy(base)
     sc.tracker.K3 *= f
     variants[f"printed law, K3 x {f:g}"] = sc
 
 print(f"{'variant':32s} {'margin (ms)':>12s} {'radius at 200 ms':>17s}")
 for name, sc in variants.items():
-    margin = max_stable_delay(sc)["max_stable_delay_s"]
+    margin = max_stable_delay(sc, beyond=1.0 if QUICK else 4.0)["max_stable_delay_s"]
     radius = open_loop(sc).radius(sc.sample_and_hold.delay)
     print(f"{name:32s} {1e3 * margin:12.1f} {radius:17.6f}")

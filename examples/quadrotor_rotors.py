@@ -7,8 +7,10 @@
    (``build_position_loop(..., actuator=Quadrotor())``): the tracker's u_d is
    allocated to motor torques, and the rotors settle at the hover speeds.
 
-Run: python examples/quadrotor_rotors.py
+Run: python examples/quadrotor_rotors.py  (SE3DRAKE_EXAMPLES_QUICK=1: a 2 s closed loop, not 12 s)
 """
+
+import os
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -18,6 +20,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 import se3drake as s
 from se3drake.blocks.vehicle.actuator import actuated_vehicle, hover_control
 from se3drake.blocks.vehicle.quadrotor import Quadrotor
+
+QUICK = os.environ.get("SE3DRAKE_EXAMPLES_QUICK", "") not in ("", "0")   # shorter runs (the tests)
 
 rotors = Quadrotor()
 hover = hover_control(2.0)                       # u = (m g, 0, 0, 0)
@@ -50,8 +54,9 @@ sim = Simulator(loop.diagram)
 ctx = sim.get_mutable_context()
 plant.set_state(plant.GetMyContextFromRoot(ctx), position=[1.5, -1.0, 0.0])
 loop.actuator.set_actuator_state(loop.actuator.GetMyContextFromRoot(ctx), Omega0)
-sim.AdvanceTo(12.0)
+T = 2.0 if QUICK else 12.0
+sim.AdvanceTo(T)
 x = plant.GetMyContextFromRoot(ctx).get_continuous_state_vector().CopyToVector()[0:3]
 speeds = loop.loggers["actuator_state"].FindLog(ctx).data()
-print("closed loop, 12 s: position", np.round(x, 4), " rotor speeds", np.round(speeds[:, -1], 1))
+print(f"closed loop, {T:g} s: position", np.round(x, 4), " rotor speeds", np.round(speeds[:, -1], 1))
 print("  rotor speed range over the flight (rad/s): %.0f .. %.0f" % (speeds.min(), speeds.max()))

@@ -2,12 +2,17 @@
 
 The point of the thesis's Chapter 4: any stage can be replaced without touching
 the others.  Here it is one argument.  Run: python examples/swap_translational.py
+(SE3DRAKE_EXAMPLES_QUICK=1: 6 s runs, not 15 s)
 """
+
+import os
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
 import se3drake as s
+
+QUICK = os.environ.get("SE3DRAKE_EXAMPLES_QUICK", "") not in ("", "0")   # shorter runs (the tests)
 
 
 def fly(translational):
@@ -18,7 +23,7 @@ def fly(translational):
     sim = Simulator(loop.diagram)
     ctx = sim.get_mutable_context()
     plant.set_state(plant.GetMyContextFromRoot(ctx), position=[1, 1, 1])
-    sim.AdvanceTo(15.0)
+    sim.AdvanceTo(6.0 if QUICK else 15.0)
     log = loop.loggers["state"].FindLog(ctx)
     err = np.linalg.norm(log.data()[0:3], axis=0)
     settled = log.sample_times()[np.nonzero(err >= 0.05)[0][-1] + 1]

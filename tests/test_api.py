@@ -140,3 +140,19 @@ def test_the_plant_refuses_an_inertia_the_scenario_files_refuse():
         s.PathFollowingLaw(s.horizontal_circle(), inertia=np.diag([1.0, 1.0, 3.0]))
     with pytest.raises(ValueError, match="mass"):
         s.TranslationalController(s.NestedSaturation(), mass=float("inf"))
+
+
+def test_compare_and_robustness_take_shipped_names_like_every_verb(tmp_path, monkeypatch):
+    """A shipped scenario's name works for compare and robustness as for simulate (the
+    notebooks in examples/ call them so), from any folder; an unknown name is refused."""
+    monkeypatch.chdir(tmp_path)
+    cmp = s.compare(["thesis/fig5_2_rotation_upside_down", "compare/tracker_lee_geometric"],
+                    duration=0.5, backend="diagram")
+    assert len(cmp.rows) == 2 and cmp.paths[0] == "thesis/fig5_2_rotation_upside_down"
+    rb = s.robustness("thesis/fig5_1_rotation_upright", 1, duration=0.3, backend="diagram",
+                      vary=["mass_scale=0.99,1.01"], progress=False)
+    assert rb.data["samples"] == 1 and rb.data["scenario"] == "fig5_1_rotation_upright"
+    for call in (lambda: s.compare(["thesis/no_such_figure"]),
+                 lambda: s.robustness("thesis/no_such_figure", 1)):
+        with pytest.raises(s.InputError, match="no_such_figure"):
+            call()

@@ -37,6 +37,7 @@ from se3drake.core.limits import check_duration
 from se3drake.loops.position_loop import PositionLoop
 from se3drake.run.simulate import configure_simulator
 from se3drake.run.watch import RunWatch, advance, conclude
+from se3drake.scenarios import library
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.robustness import RobustnessSpec, with_overrides
 from se3drake.scenarios.tracking import load_robustness
@@ -59,6 +60,14 @@ def _resolve(scenario, duration=None):
         kind, sc = load_any(scenario, duration=duration)
         return kind, sc, None if scenario is None else os.fspath(scenario)
     return kind_of(scenario), scenario, None
+
+
+def _file(ref):
+    """The file a scenario argument means: a file, or a shipped scenario's name (as
+    :func:`se3drake.api.kinds.load_any` resolves it; InputError when it is neither)."""
+    path = library.resolve(ref)
+    library.check_found(path)
+    return os.fspath(path)
 
 
 def _position(scenario, verb):
@@ -219,7 +228,8 @@ def compare(paths: Sequence, *, own_initial: bool = False, duration: Optional[fl
         raise ValueError("compare: give at least one scenario file")
     if duration is not None:
         check_duration(duration, "duration")
-    rows, runs, first = _compare(paths, own_initial=own_initial, duration=duration,
+    files = [_file(p) for p in paths]                 # a file or a shipped name
+    rows, runs, first = _compare(files, own_initial=own_initial, duration=duration,
                                  backend=backend, max_wall_time=max_wall_time)
     return CompareResult(rows, runs, first, paths)
 
@@ -275,7 +285,7 @@ def robustness(scenario, samples: int, *, seed: int = 0, vary=None,
     robustness``).  The ranges: ``spec``, else the file's ``robustness:`` key, each
     overridden by ``vary`` (``["mass_scale=0.8,1.2", "wind_speed=off"]``)."""
     if scenario is None or isinstance(scenario, (str, os.PathLike)):
-        sc, file_spec = load_robustness(scenario)
+        sc, file_spec = load_robustness(None if scenario is None else _file(scenario))
         path = None if scenario is None else os.fspath(scenario)
     else:
         sc, file_spec, path = _position(scenario, "robustness")[0], RobustnessSpec(), None

@@ -37,7 +37,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import se3drake as s
-from se3drake.scenarios.vehicles import load_vehicle_file, vehicle_path
 
 
 def in_notebook():
@@ -82,11 +81,8 @@ T = 3.0 if QUICK else 8.0           # simulated seconds per run (the hover file'
 # motor-torque limit, hence the thrust and torque the vehicle can produce.
 
 # %%
-vf = load_vehicle_file(vehicle_path("crazyflie"))
-m = float(vf["vehicle"]["mass"])
-Jcf = np.array(vf["vehicle"]["inertia"], dtype=float)
-rot = dict(vf["actuator"])
-g = 9.81
+vf = s.load_vehicle("crazyflie")            # a shipped vehicle file, by name
+m, Jcf, rot, g = vf.mass, vf.inertia, vf.actuator, vf.gravity
 T_rotor = rot["gamma"] * rot["max_motor_torque"] / rot["b"]   # steady thrust at the limit
 tau_rp = rot["d"] * T_rotor                                   # one rotor full, its opposite idle
 print(f"Crazyflie: m = {m * 1e3:.0f} g, diag J = {np.round(np.diag(Jcf) * 1e6, 2)} e-6 kg m^2")

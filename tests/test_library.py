@@ -6,6 +6,7 @@ import json
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import se3drake
@@ -13,6 +14,7 @@ from se3drake.cli import main
 from se3drake.core import files
 from se3drake.reports import report as report_module
 from se3drake.scenarios import library
+from se3drake.scenarios.tracking import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,3 +109,17 @@ def test_report_refuses_a_folder_it_did_not_write(tmp_path, monkeypatch):
     (marked / report_module.MARKER).write_text("")
     (marked / "stability.md").write_text("old")
     assert report_module._check_folder(marked) is False
+
+
+def test_load_vehicle_reads_a_shipped_vehicle_as_a_scenario_would():
+    v = se3drake.load_vehicle("crazyflie")
+    sc = load_scenario(data="vehicle: crazyflie\n")
+    assert v.mass == sc.vehicle.mass == 0.027
+    assert (v.inertia == np.asarray(sc.vehicle.inertia)).all()
+    assert v.actuator_type == type(sc.actuator).__name__ == "Quadrotor"
+    assert v.actuator_type == "Quadrotor" and v.actuator["gamma"] == sc.actuator.gamma
+    assert v.drag["thrust_scaled"] is True
+    same = se3drake.load_vehicle(str(files.DIAGRAMS / "vehicles" / "crazyflie.yaml"))
+    assert same.mass == v.mass and same.path == v.path
+    with pytest.raises(ValueError, match="did you mean crazyflie"):
+        se3drake.load_vehicle("crazyfly")

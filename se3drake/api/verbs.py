@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
+from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
@@ -41,6 +42,7 @@ from se3drake.scenarios import library
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.robustness import RobustnessSpec, with_overrides
 from se3drake.scenarios.tracking import load_robustness
+from se3drake.scenarios.vehicles import expand_vehicle, load_vehicle_file, vehicle_path
 from se3drake.studies.compare import compare as _compare
 from se3drake.studies.delay_margin import delay_margin_report, parse_scale_gains
 from se3drake.studies.montecarlo import run_montecarlo
@@ -83,6 +85,47 @@ def load_scenario(path=None):
     validated: a path, or a shipped scenario's name (``"thesis/fig5_6_quaternion_upside_down"``,
     ``se3drake scenarios`` lists them); None: the embedded default (thesis Figure 5.2)."""
     return load_any(path)[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleFile:
+    """A vehicle file's numbers (``se3drake.load_vehicle``): ``mass`` (kg), ``inertia``
+    (3x3, kg m^2), ``gravity`` (m/s^2), the ``actuator`` block of the file (its fields,
+    e.g. the quadrotor's ``gamma``, ``b``, ``d``, ``max_motor_torque``) or None, with its
+    tag in ``actuator_type`` (``"Quadrotor"``), its ``drag`` mapping or None, and the
+    file's ``path``."""
+
+    name: str
+    path: str
+    mass: float
+    inertia: np.ndarray
+    gravity: float
+    actuator: Optional[Dict[str, Any]]
+    actuator_type: Optional[str]
+    drag: Optional[Dict[str, Any]]
+
+
+def load_vehicle(name_or_path) -> VehicleFile:
+    """A shipped vehicle by name (``"crazyflie"``, ``"hummingbird"``,
+    ``"coaxial_table_6_1"``, ``"thesis_table_5_1"``: ``se3drake scenarios`` lists them;
+    ``$SE3DRAKE_VEHICLES_DIR`` adds a folder of one's own) or a vehicle file's path,
+    read and checked as ``vehicle: NAME`` in a scenario reads it."""
+    ref = os.fspath(name_or_path)
+    if ref.endswith((".yaml", ".yml")):        # a file: relative to its own folder
+        base, ref = os.path.dirname(os.path.abspath(ref)), os.path.basename(ref)
+    else:
+        base = os.getcwd()
+    path = vehicle_path(ref, base)
+    doc = expand_vehicle({"vehicle": ref}, base_dir=base, include_drag=True)
+    raw = load_vehicle_file(path)
+    v = doc["vehicle"]
+    act = raw.get("actuator")
+    return VehicleFile(name=Path(path).stem, path=str(path), mass=float(v["mass"]),
+                       inertia=np.array(v["inertia"], dtype=float),
+                       gravity=float(v.get("gravity", 9.81)),
+                       actuator=None if act is None else dict(act),
+                       actuator_type=getattr(act, "tag", None),
+                       drag=None if doc.get("drag") is None else dict(doc["drag"]))
 
 
 def simulate(scenario_or_loop=None, duration: Optional[float] = None,

@@ -121,6 +121,8 @@ def test_simulate_a_loop_from_a_given_initial_state():
 
 def test_the_old_gain_spelling_loads_and_equals_the_new():
     with warnings.catch_warnings():
+        # the old spelling's DeprecationWarning is asserted below (pytest.warns); here
+        # only the values it loads are compared
         warnings.simplefilter("ignore", DeprecationWarning)
         old = yaml_load_typed(schema=s.LeeGeometric, data="kR: 37.0\nkOmega: 5.0\n").check()
         py = s.LeeGeometric(kR=37.0, kOmega=5.0)

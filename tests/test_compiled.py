@@ -22,6 +22,7 @@ from se3drake.run import codegen
 from se3drake.run import compiled
 from se3drake.run import compiled_build
 from se3drake.core._system import SingularConfigurationError
+from se3drake.core.scalar import symbolic_arithmetic
 from se3drake.scenarios.kinds import is_path_scenario_text
 from se3drake.scenarios.path import load_path_scenario
 from se3drake.run.path_run import run_path_scenario
@@ -235,7 +236,8 @@ def test_generated_extraction_guards_agree_with_the_float_checks():
     for law in (RotationExtraction(ConstantHeading([1.0, 0.0, 0.0])).check(),
                 QuaternionExtraction().check()):
         x = sym.MakeVectorVariable(3, "T")
-        guards = list(law.guards(np.array([sym.Expression(v) for v in x]), np.zeros(3)))
+        with symbolic_arithmetic():      # numpy on Expression arrays (drake#17898)
+            guards = list(law.guards(np.array([sym.Expression(v) for v in x]), np.zeros(3)))
         prog = codegen.Program(list(x))
         spec = [("f", [], [(prog.add(g.value), g.minimum) for g in guards])]
         ns = {}

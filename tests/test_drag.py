@@ -181,9 +181,6 @@ def test_autodiff_gradient_equals_central_differences():
     assert np.max(np.abs(J[0:3, 3:6])) > 0.1 and np.max(np.abs(J[0:3, 21])) > 0.0
 
 
-#: numpy checks the floating-point flags after its object-array loops; under pytest
-#: pydrake Expression arithmetic trips that check (a spurious "invalid value").
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 def test_symbolic_evaluates_to_the_float_values():
     v, w = np.array([3.0, -1.0, 0.5]), np.array([1.0, 2.0, -0.5])
     vals = {"translational_state": np.concatenate([[1.0, 2.0, -3.0], v]),

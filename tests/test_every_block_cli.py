@@ -39,10 +39,6 @@ from se3drake.scenarios.path import PathScenario
 from se3drake.scenarios.tracking import Scenario
 from se3drake.scenarios.vehicles import Tagged, dump_yaml, load_yaml
 
-# numpy's "invalid value encountered" on object arrays of symbolic Expressions (drake
-# issue 17898): pydrake filters it when imported, pytest resets the filters per test.
-pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
-
 ROOT = Path(__file__).resolve().parents[1]
 BACKEND = "diagram"
 DURATION = "0.3"

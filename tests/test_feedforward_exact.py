@@ -421,9 +421,6 @@ def test_reference_arguments_are_checked():
         TranslationalController(s.NestedSaturation(), reference_input=True, target_input=True)
 
 
-# numpy's object-array loops report floating-point flags raised inside pydrake's
-# Expression arithmetic under pytest (the regulation law's symbolic evaluation does too).
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 def test_new_ports_convert_to_autodiff_and_expression():
     """The tracking controller and the yaw-fed extraction are scalar-generic: AutoDiffXd
     gradients equal central differences, Expressions evaluate to the float values."""

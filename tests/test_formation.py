@@ -372,10 +372,6 @@ def test_held_links_jets_are_exact_for_the_held_signals():
 
 # -- scalar conversion --------------------------------------------------------------------
 
-# numpy checks the floating-point flags after its object-array loops; under pytest
-# pydrake's Expression arithmetic trips that check (a spurious "invalid value", known in
-# this suite: tests/test_drag.py, tests/test_feedforward_exact.py).
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("reference_input,held_links", [(True, False), (False, True)])
 def test_controller_converts_to_autodiff_and_symbolic(reference_input, held_links):
     g = three_graph()
@@ -455,10 +451,6 @@ def test_triangle_with_one_vehicle_upside_down_converges_to_the_formation():
     assert formation_error(X[-1], g, law.offset_array) <= err[-1] + 1e-12
 
 
-# numpy checks the floating-point flags after its object-array loops; under pytest
-# pydrake's Expression arithmetic trips that check (a spurious "invalid value", known in
-# this suite: tests/test_drag.py, tests/test_feedforward_exact.py).
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("link_delay", [None, SampleAndHold(period=0.05, delay=0.12)],
                          ids=["live", "held_links"])
 def test_compiled_formation_loop_equals_the_diagram(tmp_path, monkeypatch, link_delay):

@@ -101,8 +101,6 @@ def test_montecarlo_counts_convergence(tmp_path):
     assert rep["converged"] == sum(r["final_formation_error_m"] < 0.05 for r in rep["runs"])
 
 
-pytestmark = pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
-
 GOOD = (DIR / "triangle_leader_follower.yaml").read_text()
 
 

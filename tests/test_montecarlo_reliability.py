@@ -335,6 +335,10 @@ def _interrupt(tmp_path, group: bool):
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
     reader.join(5)
+    stdout = p.stdout.read()
+    p.stdout.close()             # an unclosed pipe is a ResourceWarning, an error here
+    if not reader.is_alive():
+        p.stderr.close()
     text = bytes(err).decode(errors="replace")
     assert rc == 130, text[-2000:]
     assert stopped_in < 15, stopped_in
@@ -344,7 +348,7 @@ def _interrupt(tmp_path, group: bool):
     assert seen <= data["finished_samples"] == data["samples"] < 40
     assert data["requested_samples"] == 40 and len(data["results"]) == data["samples"]
     assert "interrupted" in (out / "montecarlo.md").read_text()
-    shown = json.loads(p.stdout.read().decode())
+    shown = json.loads(stdout.decode())
     assert shown["status"] == "interrupted"
     # no worker is left behind (the session holds the parent and its workers only)
     deadline = time.monotonic() + 5

@@ -8,6 +8,7 @@ from pydrake import symbolic as sym
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
 from se3drake.core._system import SingularConfigurationError
+from se3drake.core.scalar import symbolic_arithmetic
 from se3drake.blocks.path_following.law import ManifoldMap, PathFollowingLaw
 from se3drake.loops.path_following_loop import build_path_following_loop, set_loop_state
 from se3drake.blocks.path_following.taylor import gains_from_poles
@@ -82,20 +83,21 @@ def test_h1_chain_matches_pydrake_symbolic_lie_derivatives():
     cv = sym.MakeVectorContinuousVariable(14, "c")
     c = np.array([sym.Expression(v) for v in cv])
     from se3drake.core.geometry import cross, euler_rate_matrix_inverse, euler_to_rotation
-    R = euler_to_rotation(c[6:9])
-    W = c[9:12]
     Ji = np.linalg.inv(J)
-    f = np.concatenate([c[3:6], G * np.array([0, 0, 1.0]) - (c[12] / M) * R[:, 2],
-                        euler_rate_matrix_inverse(c[6:9]) @ W, -Ji @ cross(W, J @ W),
-                        [c[13], sym.Expression(0.0)]])
-    Gm = np.zeros((14, 4))
-    Gm[13, 0] = 1.0
-    Gm[9:12, 1:4] = Ji
-    h = c[0] ** 2 + c[1] ** 2 - 100.0
-    chain = [h]
-    for _ in range(4):
-        chain.append(sym.Jacobian([chain[-1]], cv)[0] @ f)
-    LgL3 = sym.Jacobian([chain[3]], cv)[0] @ Gm
+    with symbolic_arithmetic():          # numpy on Expression arrays (drake#17898)
+        R = euler_to_rotation(c[6:9])
+        W = c[9:12]
+        f = np.concatenate([c[3:6], G * np.array([0, 0, 1.0]) - (c[12] / M) * R[:, 2],
+                            euler_rate_matrix_inverse(c[6:9]) @ W, -Ji @ cross(W, J @ W),
+                            [c[13], sym.Expression(0.0)]])
+        Gm = np.zeros((14, 4))
+        Gm[13, 0] = 1.0
+        Gm[9:12, 1:4] = Ji
+        h = c[0] ** 2 + c[1] ** 2 - 100.0
+        chain = [h]
+        for _ in range(4):
+            chain.append(sym.Jacobian([chain[-1]], cv)[0] @ f)
+        LgL3 = sym.Jacobian([chain[3]], cv)[0] @ Gm
     rng = np.random.default_rng(2)
     for _ in range(3):
         chi = random_state(rng, path)
@@ -484,8 +486,7 @@ def test_controller_to_symbolic_evaluates_to_the_float_outputs():
     ctrl = PathFollowingController(law)
     sy = ctrl.ToSymbolic()
     cv = sym.MakeVectorVariable(14, "c")
-    with np.errstate(invalid="ignore"):
-        ys = _controller_eval(sy, np.array([sym.Expression(v) for v in cv]))
+    ys = _controller_eval(sy, np.array([sym.Expression(v) for v in cv]))
     assert all(len(e.GetVariables()) > 0 for e in ys[1:8])
     rng = np.random.default_rng(14)
     for _ in range(2):

@@ -253,8 +253,7 @@ def test_quasi_steady_systems_convert_to_autodiff_and_symbolic(kw):
     sym_act = act.ToSymbolic()
     vs = [MakeVectorVariable(len(p), f"p{i}") for i, p in enumerate([cmd, trans, rot, x])]
     ex = [np.array([Expression(v) for v in vv]) for vv in vs]
-    with np.errstate(invalid="ignore"):
-        ys = _evaluate(sym_act, ex[:-1], ex[-1])
+    ys = _evaluate(sym_act, ex[:-1], ex[-1])
     for c in (cmd, cmd * np.array([1, 1, -1, 1])):
         vals = [c, trans, rot, x]
         env = {v: val for vv, pp in zip(vs, vals) for v, val in zip(vv, pp)}

@@ -89,9 +89,7 @@ def check_conversions(system, point):
     # Symbolic: expressions in the free variables that evaluate to the float values.
     sym = system.ToSymbolic()
     zs = [Variable(f"z{i}") for i in range(len(z0))]
-    # numpy's object loops report FP flags that Drake's symbolic internals leave set.
-    with np.errstate(invalid="ignore"):
-        y_sym = evaluate(sym, point, np.array([Expression(v) for v in zs]))
+    y_sym = evaluate(sym, point, np.array([Expression(v) for v in zs]))
     env = dict(zip(zs, z0))
     assert np.allclose([e.Evaluate(env) for e in y_sym], y, rtol=1e-10, atol=1e-10)
     assert any(len(e.GetVariables()) > 0 for e in y_sym)   # not constants

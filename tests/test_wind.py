@@ -281,9 +281,6 @@ def test_simulator_lands_on_the_gust_breakpoints(rise):
     np.testing.assert_allclose(got, want, rtol=0, atol=tol * np.abs(gust).max())
 
 
-#: numpy checks the floating-point flags after its object-array loops; under pytest
-#: pydrake Expression arithmetic trips that check (a spurious "invalid value").
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("wind", [
     ConstantWind([1.0, -2.0, 0.5]),
     GustWind(base=[1.0, 0.0, 0.0], gust=[0.0, 2.0, 1.0], onset=1.0),

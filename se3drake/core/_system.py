@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple, Optional
 
 import numpy as np
@@ -32,6 +33,30 @@ def scalar_value(s):
             except Exception:  # noqa: BLE001 - symbolic with free variables
                 return None
     return None
+
+
+def ieee_arithmetic(callback):
+    """Decorator for a block's calc, derivative and update callbacks: the body runs with
+    numpy's floating-point warnings off (``np.errstate(all="ignore")``), so the diagram
+    computes as the compiled loop's C does, and no RuntimeWarning reaches a user.
+
+    Floats: a value that overflows or is undefined (``inf - inf``, ``0 / 0``) becomes
+    inf or NaN silently; a finite result is bit-identical (the error state changes what
+    numpy reports, never a value).  What is not finite is reported downstream, with the
+    time and the state: a guard fails on NaN (:class:`SingularConfigurationError`), the
+    compiled block checks every output, and the run watch ends a run whose state is no
+    longer finite (``diverged``, :mod:`se3drake.run.watch`).  Expression: numpy
+    reports an invalid value after every object-array loop over Drake's Expressions
+    although there is none (:func:`~se3drake.core.scalar.symbolic_arithmetic`), so
+    ``ToSymbolic()`` and the compiled trace are quiet too.  The cost is one
+    ``np.errstate`` per call (a few microseconds against the ~100 us of a loop block's
+    callback: about 2% of a diagram run of fig5_1; the compiled backend has none).
+    """
+    @functools.wraps(callback)
+    def quiet(*args):
+        with np.errstate(all="ignore"):
+            return callback(*args)
+    return quiet
 
 
 class SingularConfigurationError(RuntimeError):

@@ -55,6 +55,22 @@ def flag_or(a, b):
     return max(float(a), float(b))
 
 
+def symbolic_arithmetic():
+    """The numpy error state for arithmetic on arrays of ``pydrake.symbolic.Expression``:
+    ``invalid`` ignored, every other flag as it was.
+
+    numpy checks the floating-point flags after each object-array loop, and Drake's
+    Expression arithmetic raises the invalid flag in its ordinary course (its cells are
+    NaN-boxed), so every ``Expression array * x`` reports "invalid value encountered"
+    although no value is invalid (RobotLocomotion/drake#17898).  pydrake installs an
+    ignore filter for that message at import; a test runner's per-test filters, or a
+    user's ``-W error``, do not keep it.  Wrap symbolic evaluation only (the trace of
+    the compiled backend, the exact derivatives of a path): floats outside keep
+    numpy's warnings for real NaN.
+    """
+    return np.errstate(invalid="ignore")
+
+
 def _positive(owner, name, value, allow_inf=False):
     try:
         v = float(value)

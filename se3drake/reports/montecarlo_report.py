@@ -185,7 +185,8 @@ def plot_histograms(result: Dict[str, Any], path) -> Path:
         v = np.array([x for x in vals if x is not None], dtype=float)
         if v.size:
             ax.hist(v, bins=min(30, max(5, v.size // 5)), color="tab:blue", alpha=0.8)
-            ax.axvline(np.median(v), color="tab:red", lw=1, label=f"median {np.median(v):.2f}")
+            med = np.median(v)   # _fmt: a diverged 1e150 in .2f outgrows the figure's layout
+            ax.axvline(med, color="tab:red", lw=1, label=f"median {_fmt(med, 2)}")
             ax.legend(fontsize=8)
         ax.set_xlabel(label, fontsize=9)
         ax.set_ylabel("samples", fontsize=9)

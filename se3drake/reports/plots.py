@@ -369,10 +369,12 @@ def plot_overlay(out_dir, runs, target, name, title=None, band=SETTLING_BAND):
         t, x, u = _check(t, x=(x, 3), u=(u, 4))
         R = _as_rotations(R, t.size)
         c = RUN_COLORS[k % len(RUN_COLORS)]
-        err = np.linalg.norm(x - target[None, :], axis=1)
+        with np.errstate(all="ignore"):    # a diverged run's samples may overflow
+            err = np.linalg.norm(x - target[None, :], axis=1)
+            tau = np.linalg.norm(u[:, 1:], axis=1)
         ax_err.semilogy(t, np.maximum(err, _LOG_FLOOR), color=c, lw=1.4, label=str(label))
         ax_tilt.plot(t, np.degrees(tilt_angle(R)), color=c, lw=1.4)
-        ax_tau.plot(t, np.linalg.norm(u[:, 1:], axis=1), color=c, lw=1.4)
+        ax_tau.plot(t, tau, color=c, lw=1.4)
         ax_u1.plot(t, u[:, 0], color=c, lw=1.4)
         t_min, t_max = min(t_min, t[0]), max(t_max, t[-1])
         pos = err[err > 0]

@@ -13,6 +13,7 @@ import pydrake.symbolic as sym
 from se3drake.run import codegen
 from se3drake.run.compiled_build import FORMAT_VERSION, CompileError
 from se3drake.core.progress import PhaseProgress
+from se3drake.core.scalar import symbolic_arithmetic
 
 
 # -- naming blocks in messages -------------------------------------------------------------------------
@@ -88,7 +89,15 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bo
     ``expose``: extra (block name, output port name) signals to give as outputs of the
     compiled block (besides those the kept blocks read).  ``progress``: show the
     blocks traced (True), after ~2 s (None) or never (False):
-    :class:`~se3drake.core.progress.PhaseProgress`."""
+    :class:`~se3drake.core.progress.PhaseProgress`.  The blocks run on Expression
+    arrays here: :func:`~se3drake.core.scalar.symbolic_arithmetic` (numpy's spurious
+    "invalid value" of drake#17898 is no warning: with ``-W error`` it would be a
+    CompileError and the run would fall back to the diagram)."""
+    with symbolic_arithmetic():
+        return _trace(diagram, expose, progress)
+
+
+def _trace(diagram, expose, progress):
     t0 = time.perf_counter()
     if diagram.num_input_ports() or diagram.num_output_ports():
         raise CompileError("compile_loop: the diagram has exported ports; the fast path "

@@ -277,7 +277,8 @@ def _collect(scenario, runner, simulator, ctx, loop, wall):
     n = min(len(t), U.shape[0])
     t, S, U = t[:n], S[:n], U[:n]
     plant = runner.plant
-    R = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)
+    with np.errstate(all="ignore"):      # a diverged run's last samples may overflow
+        R = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)
     na = plant.num_states - 9
     extra = {}
     if "estimator" in loggers:

@@ -50,7 +50,14 @@ def first_lap_time(reference) -> float:
 
 
 def summarize(res: RunResult) -> Dict[str, Any]:
-    """The keys of ``summary.json`` (see the README)."""
+    """The keys of ``summary.json`` (see the README).  A diverged run's samples may be
+    huge or not finite: the keys then print as null (``null_values`` says why), with no
+    RuntimeWarning from numpy on the way."""
+    with np.errstate(all="ignore"):
+        return _summarize(res)
+
+
+def _summarize(res: RunResult) -> Dict[str, Any]:
     sc = res.scenario
     xd = reference_positions(sc, res.t)
     err = np.linalg.norm(res.x - xd, axis=1)

@@ -86,9 +86,10 @@ def compare(paths, own_initial=False, duration=None, backend=None, max_wall_time
         s = summarize(res) | about
         if notes[k] or s.get("warnings"):
             s["warnings"] = notes[k] + list(s.get("warnings", []))
-        tau2 = np.sum(res.u[:, 1:4] ** 2, axis=1)
-        s["torque_effort_N2m2s"] = _trapz(tau2, res.t)
-        s["thrust_effort_Ns"] = _trapz(res.u[:, 0], res.t)
+        with np.errstate(all="ignore"):    # a diverged run's efforts print as null
+            tau2 = np.sum(res.u[:, 1:4] ** 2, axis=1)
+            s["torque_effort_N2m2s"] = _trapz(tau2, res.t)
+            s["thrust_effort_Ns"] = _trapz(res.u[:, 0], res.t)
         s["min_thrust_N"] = float(res.u[:, 0].min())
         s["file"] = str(p)
         s["stages"] = (f"{type(sc.translational).__name__} / {type(sc.extraction).__name__} / "

@@ -235,6 +235,9 @@ class SampleRunner:
                                        else max_wall_time),
                         progress=False)
 
+    # a diverged sample's last states may be huge or not finite: its record says so,
+    # without numpy's RuntimeWarnings on the way (the blocks compute quietly already)
+    @np.errstate(all="ignore")
     def simulate(self, ic: Dict[str, Any], keep_trajectory=False,
                  max_wall_time: Optional[float] = None) -> Dict[str, Any]:
         """Run one sample (an initial-condition dict); return its record.

@@ -68,6 +68,7 @@ from se3drake.core.geometry import (
     euler_rate_matrix_inverse,
     euler_to_rotation,
 )
+from se3drake.core.scalar import symbolic_arithmetic
 
 
 RELATIVE_DEGREE = (4, 4, 3, 2)
@@ -322,6 +323,10 @@ class ManifoldMap:
     """
 
     def __init__(self, path: PathSpec, mass=2.0, gravity=STANDARD_GRAVITY):
+        with symbolic_arithmetic():
+            self._trace(path, mass, gravity)
+
+    def _trace(self, path, mass, gravity):
         X = path.symbols
         w = path.expr["w"]
         acc = path.expr["acc"]

@@ -28,6 +28,7 @@ from pydrake import symbolic as sym
 
 from se3drake.core.errors import InputError
 from se3drake.core.geometry import STANDARD_GRAVITY
+from se3drake.core.scalar import symbolic_arithmetic
 
 
 __all__ = ["PathSpec", "horizontal_circle", "tilted_circle", "ellipse", "compile_expressions",
@@ -371,6 +372,12 @@ class PathSpec:
         self.sample, self.name = sample, name
         xs = sym.MakeVectorContinuousVariable(3, "x")
         self.symbols = xs
+        with symbolic_arithmetic():      # the callables and their derivatives, traced
+            self._trace(h1, h2, alpha, beta, xs)
+        self.points = self._project_samples(n_samples, tol)
+
+    def _trace(self, h1, h2, alpha, beta, xs):
+        name = self.name
         H = np.array([_as_expr(h1(xs)), _as_expr(h2(xs))])
         A, B = _as_expr(alpha(xs)), _as_expr(beta(xs))
         dH = sym.Jacobian(H, xs)                              # 2 x 3
@@ -390,7 +397,6 @@ class PathSpec:
         self._f = compile_expressions(self._f_exprs, xs)
         self._f_numpy = None
         self._fh = compile_expressions(np.concatenate([H, dH.reshape(6)]), xs)
-        self.points = self._project_samples(n_samples, tol)
 
     # numeric helpers (floats) ---------------------------------------------
     def evaluate(self, x):

@@ -88,12 +88,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pydrake.symbolic as sym
 
 from se3drake.core.scalar import _flag, _positive, clip_scalar, flag_or, select
 
 
 def _sqrt(x):
-    return math.sqrt(x) if isinstance(x, float) else np.sqrt(x)
+    if isinstance(x, float):
+        return math.sqrt(x)
+    if isinstance(x, sym.Expression):
+        # the same Expression; numpy's object loop would report a spurious invalid
+        # value (see se3drake.core.scalar.symbolic_arithmetic)
+        return sym.sqrt(x)
+    return np.sqrt(x)
 
 
 @dataclass

@@ -117,6 +117,7 @@ class Zygote:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self.proc.stdout.close()          # else a ResourceWarning, an error in the suite
 
 
 @pytest.fixture(scope="module")

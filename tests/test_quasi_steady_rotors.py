@@ -22,6 +22,7 @@ from se3drake.blocks.vehicle.actuator import Actuator, Allocation, VehicleSignal
 from se3drake.blocks.vehicle.coaxial_helicopter import ROTOR_MODELS, CoaxialHelicopter
 from se3drake.core.geometry import STANDARD_GRAVITY, so3_exp
 from se3drake.scenarios.tracking import load_scenario
+from se3drake.scenarios.vehicles import is_vehicle_file
 
 ROOT = Path(__file__).resolve().parent.parent
 FULL = ROOT / "diagrams" / "thesis" / "fig6_3_coaxial_hil.yaml"
@@ -73,8 +74,8 @@ def test_rotor_model_defaults_to_full_and_unknown_values_are_refused():
 def test_shipped_scenarios_keep_the_full_rotors_except_the_quasi_steady_copy():
     seen = 0
     for path in sorted((ROOT / "diagrams").rglob("*.yaml")):
-        if "!CoaxialHelicopter" not in path.read_text():
-            continue
+        if "!CoaxialHelicopter" not in path.read_text() or is_vehicle_file(path):
+            continue                  # a vehicle file is not a scenario (loaded refused)
         seen += 1
         expected = "quasi_steady" if path == QUASI else "full"
         assert load_scenario(path).actuator.rotor_model == expected, path.name

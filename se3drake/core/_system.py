@@ -6,6 +6,7 @@ import functools
 from typing import Any, NamedTuple, Optional
 
 import numpy as np
+from pydrake.symbolic import Expression
 
 
 def describe_state(x, names=None, limit=24):
@@ -35,28 +36,50 @@ def scalar_value(s):
     return None
 
 
-def ieee_arithmetic(callback):
-    """Decorator for a block's calc, derivative and update callbacks: the body runs with
-    numpy's floating-point warnings off (``np.errstate(all="ignore")``), so the diagram
-    computes as the compiled loop's C does, and no RuntimeWarning reaches a user.
+def ieee_arithmetic(run):
+    """Decorator for a function that runs a Simulator (the run loops of
+    :mod:`se3drake.run.watch`, the Monte Carlo's samples, the studies' own runs): the
+    run goes on with numpy's floating-point warnings off (``np.errstate(all="ignore")``),
+    so the blocks compute as the compiled loop's C does and no RuntimeWarning reaches a
+    user.
 
-    Floats: a value that overflows or is undefined (``inf - inf``, ``0 / 0``) becomes
-    inf or NaN silently; a finite result is bit-identical (the error state changes what
-    numpy reports, never a value).  What is not finite is reported downstream, with the
-    time and the state: a guard fails on NaN (:class:`SingularConfigurationError`), the
+    A value that overflows or is undefined (``inf - inf``, ``0 / 0``) becomes inf or
+    NaN silently; a finite result is bit-identical (the error state changes what numpy
+    reports, never a value).  What is not finite is reported downstream, with the time
+    and the state: a guard fails on NaN (:class:`SingularConfigurationError`), the
     compiled block checks every output, and the run watch ends a run whose state is no
-    longer finite (``diverged``, :mod:`se3drake.run.watch`).  Expression: numpy
-    reports an invalid value after every object-array loop over Drake's Expressions
-    although there is none (:func:`~se3drake.core.scalar.symbolic_arithmetic`), so
-    ``ToSymbolic()`` and the compiled trace are quiet too.  The cost is one
-    ``np.errstate`` per call (a few microseconds against the ~100 us of a loop block's
-    callback: about 2% of a diagram run of fig5_1; the compiled backend has none).
+    longer finite (``diverged``).  One ``np.errstate`` per run, not per callback: a
+    wrapper on every block's callbacks cost 8 % of a diagram run of the plant alone
+    (2.9 us a callback).  A Simulator a user drives by hand keeps numpy's warnings.
     """
-    @functools.wraps(callback)
-    def quiet(*args):
+    @functools.wraps(run)
+    def quiet(*args, **kwargs):
         with np.errstate(all="ignore"):
-            return callback(*args)
+            return run(*args, **kwargs)
     return quiet
+
+
+def symbolic_quiet(T):
+    """Decorator for a block's callbacks in its ``TemplateSystem`` body: for
+    ``T = Expression`` the callback runs with numpy's ``invalid`` flag ignored (numpy
+    reports an invalid value after every object-array loop over Drake's Expressions
+    although there is none, RobotLocomotion/drake#17898; pydrake's own filter for it
+    does not survive a test runner's or a user's ``-W error``); for ``float`` and
+    ``AutoDiffXd`` it returns the callback itself: no cost on the paths that run
+    millions of times (the float run's warnings are :func:`ieee_arithmetic`'s)."""
+    if T is not Expression:
+        return _identity
+    def wrap(callback):
+        @functools.wraps(callback)
+        def quiet(*args):
+            with np.errstate(invalid="ignore"):
+                return callback(*args)
+        return quiet
+    return wrap
+
+
+def _identity(callback):
+    return callback
 
 
 class SingularConfigurationError(RuntimeError):

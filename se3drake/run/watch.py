@@ -33,7 +33,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from se3drake.core._system import SingularConfigurationError, describe_state
+from se3drake.core._system import SingularConfigurationError, describe_state, ieee_arithmetic
 from se3drake.core.limits import format_bytes, limit
 from se3drake.core.progress import PROGRESS_AFTER_S
 
@@ -244,6 +244,7 @@ def failure_message(e, context, state=None) -> str:
     return msg
 
 
+@ieee_arithmetic
 def advance(simulator, T: float, watch: RunWatch, state: Callable, *, chunks: int = 1,
             reword: Callable[[str], str] = lambda s: s):
     """Initialise ``simulator``, install ``watch`` and advance to ``T`` (in ``chunks``,

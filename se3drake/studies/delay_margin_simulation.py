@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from se3drake.blocks.vehicle.vehicle_plant import project_attitude
-from se3drake.core._system import SingularConfigurationError
+from se3drake.core._system import SingularConfigurationError, ieee_arithmetic
 from se3drake.core.geometry import project_to_so3, so3_exp, so3_log
 from se3drake.run.simulate import LoopRunner, configure_simulator
 from se3drake.studies.delay_margin_open_loop import open_loop
@@ -49,6 +49,7 @@ def dominant_mode_perturbation(part, delay, size=1e-3):
     return {name: X[a:b] for name, (a, b) in part.info["layout"].items()}
 
 
+@ieee_arithmetic
 def simulate_deviation(scenario, delay, duration, perturbation=1e-3, grow_factor=100.0,
                        samples=400, direction=None, backend="compiled"):
     """Simulate the real loop (SampleAndHoldDelay with delay ``delay``) from hover

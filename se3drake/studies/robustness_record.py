@@ -13,6 +13,7 @@ from typing import Any, Dict
 
 import numpy as np
 
+from se3drake.core._system import ieee_arithmetic
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.control.saturated_pd import SaturatedPD
 from se3drake.core.files import shipped
@@ -110,6 +111,7 @@ def predictions(sc: Scenario, drag_x: float, tolerance: float) -> Dict[str, Any]
                         "a": list(getattr(tk, "a", []) or [])}}
 
 
+@ieee_arithmetic
 def equilibrium_diagnostic(sc: Scenario, spec: RobustnessSpec, parameters: Dict[str, Any],
                            duration: float) -> Dict[str, Any]:
     """One run (diagram backend) of the loop with ``parameters``: at the end, the

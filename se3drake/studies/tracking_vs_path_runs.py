@@ -12,6 +12,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from se3drake.core._system import ieee_arithmetic
 from se3drake.blocks.environment.disturbances import WrenchPulse, add_disturbance
 from se3drake.blocks.estimation.sensors import seed_random_sources
 from se3drake.blocks.path_following.law import ManifoldMap
@@ -213,6 +214,7 @@ def _set_path_initial(sc, chi0):
     ic.zeta, ic.zeta_dot = float(chi0[12]), float(chi0[13])
 
 
+@ieee_arithmetic
 def run_path_with_disturbance(sc, disturbance=None, duration=None, backend="compiled"):
     """A path-following scenario run with a disturbance wrench into the plant.
 

@@ -62,7 +62,7 @@ from se3drake.blocks.control.attitude_tracker import control as tracker_control
 from se3drake.blocks.control.euler_attitude import EulerExtraction
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.vehicle.vehicle_plant import check_inertia
-from se3drake.core._system import (SingularConfigurationError, describe_state, ieee_arithmetic,
+from se3drake.core._system import (SingularConfigurationError, describe_state, symbolic_quiet,
                                    scalar_value, values)
 from se3drake.core.geometry import E3, STANDARD_GRAVITY
 
@@ -209,7 +209,7 @@ def TranslationalController_(T):
                             other.target_input, other.thrust_law, other.reference_input,
                             converter=converter)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             xv = self.translational_port.Eval(context)
             rw = self.rotational_port.Eval(context)
@@ -283,7 +283,7 @@ def AttitudeExtractor_(T):
                 return list(self.law.guards(j[0:3], j[9:12], self._yaw(context)))
             return list(self.law.guards(j[0:3], j[9:12]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             j = self.tx_port.Eval(context)
             yaw = self._yaw(context)
@@ -356,7 +356,7 @@ def AttitudeTracker_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.stabilizer, other.inertia, converter=converter)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             r = self.reference_port.Eval(context)
             s = self.state_port.Eval(context)

@@ -27,7 +27,7 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.estimation.sensors import add_uniform_noise
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.checks import vector3
 from se3drake.core.scalar import both, select
 
@@ -150,7 +150,7 @@ def WrenchPulseSource_(T):
         def _noop(self, context):
             pass
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             output.SetFromVector(self.pulse.wrench_at(context.get_time()))
 

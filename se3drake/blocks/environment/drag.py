@@ -66,7 +66,7 @@ from se3drake.blocks.vehicle.vehicle_plant import (
     attitude_on_manifold,
     attitude_to_rotation,
 )
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.geometry import STANDARD_GRAVITY
 
 
@@ -263,7 +263,7 @@ def AerodynamicDrag_(T):
                                      self.representation)
             return s[3:6], R
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             v, R = self._velocity_attitude(context)
             w = (self.wind_port.Eval(context) if self.wind_port.HasValue(context)

@@ -106,7 +106,7 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.checks import vector3
 from se3drake.core.scalar import select
 
@@ -460,7 +460,7 @@ def WindSource_(T):
         def _noop(self, context):
             pass
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             output.SetFromVector(self.wind.velocity_at(context.get_time()))
 

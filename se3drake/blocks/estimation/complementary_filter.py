@@ -55,7 +55,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.geometry import check_rotation, euler_to_rotation, hat, project_to_so3
 
 
@@ -180,7 +180,7 @@ def ComplementaryFilterSystem_(T):
             b = np.asarray(b_hat, dtype=float).reshape(3)
             context.SetContinuousState(np.concatenate([R.reshape(9), b]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def DoCalcTimeDerivatives(self, context, derivatives):
             s = context.get_continuous_state_vector().CopyToVector()
             Ry = self.ry_port.Eval(context).reshape(3, 3)
@@ -192,13 +192,13 @@ def ComplementaryFilterSystem_(T):
             M = s[0:9].reshape(3, 3)
             return (M @ (3.0 * _I3 - M.T @ M) * 0.5).reshape(9)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_estimate(self, context, output):
             s = context.get_continuous_state_vector().CopyToVector()
             Wy = self.wy_port.Eval(context)
             output.SetFromVector(np.concatenate([self._R_hat(s), Wy - s[9:12]]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_state(self, context, output):
             s = context.get_continuous_state_vector().CopyToVector()
             output.SetFromVector(np.concatenate([self._R_hat(s), s[9:12]]))
@@ -207,7 +207,7 @@ def ComplementaryFilterSystem_(T):
             """[(offset, kind)]: R_hat is put back on SO(3) after each step."""
             return [(0, "so3")]
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _project(self, context, state):
             xc = state.get_mutable_continuous_state().get_mutable_vector()
             s = xc.CopyToVector()

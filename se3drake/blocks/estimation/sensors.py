@@ -42,7 +42,7 @@ from pydrake.systems.primitives import (
 )
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.geometry import E3, so3_exp
 
 
@@ -141,7 +141,7 @@ def AttitudeSensor_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.a2, converter=converter)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             Rt = self.r_port.Eval(context).reshape(3, 3).T
             if self.n_port.HasValue(context):

@@ -38,7 +38,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 from se3drake.blocks.control.attitude_stabilizer import MAGNITUDE_THRUST
 from se3drake.blocks.control.systems import REFERENCE_SIGNAL_SIZE, reference_jet
 from se3drake.blocks.formation.law import FormationLaw
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 
 
 def translational_port(i):
@@ -126,7 +126,7 @@ def FormationController_(T):
             Impl._construct(self, other.law, other.masses, other.thrust_laws,
                             other.reference_input, other.held_links, converter=converter)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_jets(self, context, value):
             states = []
             for i in range(self.n):
@@ -145,7 +145,7 @@ def FormationController_(T):
                     held.append(d)
             value.set_value(self.law.jets(states, self.masses, self.thrust_laws, ref, held))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_output(self, i, context, output):
             output.SetFromVector(self._cache.Eval(context)[i])
 

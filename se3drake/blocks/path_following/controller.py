@@ -10,7 +10,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.path_following.law import MIN_COS, MIN_ZETA_RATIO
-from se3drake.core._system import Guard, ieee_arithmetic
+from se3drake.core._system import Guard, symbolic_quiet
 
 
 # --------------------------------------------------------------------------
@@ -72,7 +72,7 @@ def PathFollowingController_(T):
             z = context.get_continuous_state_vector().CopyToVector()
             return np.concatenate([s, z])
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_ubar(self, context, value):
             chi = self._chi(context)
             value.set_value(self.law.control(chi, context.get_time()))
@@ -83,19 +83,19 @@ def PathFollowingController_(T):
         def set_extension(self, context, zeta, zeta_dot=0.0):
             context.SetContinuousState(np.array([zeta, zeta_dot], dtype=float))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def DoCalcTimeDerivatives(self, context, derivatives):
             z = context.get_continuous_state_vector().CopyToVector()
             u = self._ubar(context)
             derivatives.get_mutable_vector().SetFromVector(np.array([z[1], u[0]]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_control(self, context, output):
             z = context.get_continuous_state_vector().CopyToVector()
             u = self._ubar(context)
             output.SetFromVector(np.array([z[0], u[1], u[2], u[3]]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_outputs(self, context, output):
             chi = self._chi(context)
             output.SetFromVector(self.law.outputs(chi))

@@ -10,7 +10,7 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.reference.analytic import POSITION, VELOCITY, Hover
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.checks import vector3
 from se3drake.core.geometry import STANDARD_GRAVITY
 
@@ -133,7 +133,7 @@ def ReferenceTrajectory_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.law, converter=converter)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc(self, context, output):
             output.SetFromVector(self.law.jet(context.get_time()))
 

@@ -75,7 +75,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem_
 from pydrake.systems.primitives import Adder
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import ieee_arithmetic
+from se3drake.core._system import symbolic_quiet
 from se3drake.core.geometry import STANDARD_GRAVITY
 
 
@@ -200,22 +200,22 @@ def Actuator_(T):
         def _all(self, context):
             return _calc_wrench(self.model, *self._inputs(context))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_control(self, context, output):
             output.SetFromVector(self._all(context)[0:4])
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_wrench(self, context, output):
             output.SetFromVector(self._all(context)[4:10])
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_state(self, context, output):
             if self.algebraic:
                 output.SetFromVector(self._inputs(context)[1])
             elif self.n_state:
                 output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def DoCalcTimeDerivatives(self, context, derivatives):
             if self.n_integrated:
                 derivatives.get_mutable_vector().SetFromVector(
@@ -296,11 +296,11 @@ def Allocation_(T):
                                   self.rotational_port.Eval(context))
             return self.model.allocate(self.control_port.Eval(context), s, veh)
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_command(self, context, output):
             output.SetFromVector(np.asarray(self._allocate(context)[0]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_clipped(self, context, output):
             output.SetFromVector(np.asarray(self._allocate(context)[1]))
 

@@ -58,7 +58,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.core._system import (Guard, SingularConfigurationError, describe_state, first_failed,
-                                   ieee_arithmetic)
+                                   symbolic_quiet)
 from se3drake.core.geometry import (
     E3,
     STANDARD_GRAVITY,
@@ -305,7 +305,7 @@ def VehiclePlant_(T):
             return np.concatenate([s[0:6], self.rotation_from_state(s).reshape(9), s[self._om]])
 
         # -- dynamics --------------------------------------------------------
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def DoCalcTimeDerivatives(self, context, derivatives):
             s = context.get_continuous_state_vector().CopyToVector()
             u = self.control_port.Eval(context)
@@ -343,7 +343,7 @@ def VehiclePlant_(T):
             kind = "so3" if self.representation == "rotation_matrix" else "unit_quaternion"
             return [(6, kind)]
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _project(self, context, state):
             # Projection step (Hairer, Lubich & Wanner, Geometric Numerical Integration,
             # IV.4): after each integrator step put the attitude back on its manifold.
@@ -355,18 +355,18 @@ def VehiclePlant_(T):
         def _calc_translational(self, context, output):
             output.SetFromVector(context.get_continuous_state_vector().CopyToVector()[0:6])
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_rotational(self, context, output):
             s = context.get_continuous_state_vector().CopyToVector()
             output.SetFromVector(np.concatenate(
                 [self.rotation_from_state(s).reshape(9), s[self._om]]))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_rotation(self, context, output):
             s = context.get_continuous_state_vector().CopyToVector()
             output.SetFromVector(self.rotation_from_state(s).reshape(9))
 
-        @ieee_arithmetic
+        @symbolic_quiet(T)
         def _calc_quaternion(self, context, output):
             s = context.get_continuous_state_vector().CopyToVector()
             output.SetFromVector(np.concatenate(

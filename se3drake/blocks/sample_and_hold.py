@@ -43,8 +43,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import BasicVector_, LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
+from se3drake.core._system import template_system
 from se3drake.blocks.vehicle.actuator import channel_indices
 
 
@@ -57,7 +57,7 @@ def delay_split(period, delay):
     return q, r
 
 
-@TemplateSystem.define("SampleAndHoldDelay_")
+@template_system("SampleAndHoldDelay_")
 def SampleAndHoldDelay_(T):
 
     class Impl(LeafSystem_[T]):

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import inspect
+import sys
 from typing import Any, NamedTuple, Optional
 
 import numpy as np
+from pydrake.common import cpp_template
 from pydrake.symbolic import Expression
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 
 def describe_state(x, names=None, limit=24):
@@ -57,6 +62,43 @@ def ieee_arithmetic(run):
         with np.errstate(all="ignore"):
             return run(*args, **kwargs)
     return quiet
+
+
+@contextlib.contextmanager
+def _module_by_frame_globals():
+    """pydrake's templates find the module they belong to with ``inspect.stack()``
+    (``cpp_template._get_module_from_stack``), which reads the source lines of every
+    frame of the stack: about 30 ms a call, and ``TemplateSystem``'s instantiations make
+    two dozen such calls, 1 s of ``import se3drake``'s 2.4 s.  The module whose globals
+    the frame runs in is the same answer, without reading a file; this context uses it
+    while se3drake's templates are defined, and puts pydrake's function back after."""
+    slow = cpp_template._get_module_from_stack
+
+    def fast(frame=2):
+        f = sys._getframe(frame)          # as inspect.stack()[frame] of the original
+        return sys.modules.get(f.f_globals.get("__name__")) or inspect.getmodule(f)
+
+    cpp_template._get_module_from_stack = fast
+    try:
+        yield
+    finally:
+        cpp_template._get_module_from_stack = slow
+
+
+def template_system(name: str):
+    """``@TemplateSystem.define(name)`` for a block of the calling module: its scope given,
+    and its three instantiations (float, AutoDiffXd, Expression) made at once, without
+    a stack walk (:func:`_module_by_frame_globals`): ``import se3drake.cli.verbs`` in
+    1.1 s instead of 2.4 s, in every CLI call and every worker process."""
+    scope = sys.modules[sys._getframe(1).f_globals["__name__"]]
+
+    def define(instantiation_func):
+        with _module_by_frame_globals():
+            template = TemplateSystem.define(name, scope=scope)(instantiation_func)
+            for param in list(template.param_list):     # float, AutoDiffXd, Expression
+                template.get_instantiation(param)       # now, not at first use
+        return template
+    return define
 
 
 def symbolic_quiet(T):

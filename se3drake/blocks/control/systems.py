@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.control.attitude_extraction import QuaternionExtraction, RotationExtraction
 from se3drake.blocks.control.attitude_stabilizer import (
@@ -62,7 +61,7 @@ from se3drake.blocks.control.attitude_tracker import control as tracker_control
 from se3drake.blocks.control.euler_attitude import EulerExtraction
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.vehicle.vehicle_plant import check_inertia
-from se3drake.core._system import (SingularConfigurationError, describe_state, symbolic_quiet,
+from se3drake.core._system import (template_system, SingularConfigurationError, describe_state, symbolic_quiet,
                                    scalar_value, values)
 from se3drake.core.geometry import E3, STANDARD_GRAVITY
 
@@ -128,7 +127,7 @@ def reference_jet(r):
     return (r[0:3], r[3:6], r[6:9], r[9:12], r[12:15])
 
 
-@TemplateSystem.define("TranslationalController_")
+@template_system("TranslationalController_")
 def TranslationalController_(T):
 
     class Impl(LeafSystem_[T]):
@@ -227,7 +226,7 @@ def TranslationalController_(T):
 TranslationalController = TranslationalController_[None]
 
 
-@TemplateSystem.define("AttitudeExtractor_")
+@template_system("AttitudeExtractor_")
 def AttitudeExtractor_(T):
 
     class Impl(LeafSystem_[T]):
@@ -310,7 +309,7 @@ def AttitudeExtractor_(T):
 AttitudeExtractor = AttitudeExtractor_[None]
 
 
-@TemplateSystem.define("AttitudeTracker_")
+@template_system("AttitudeTracker_")
 def AttitudeTracker_(T):
 
     class Impl(LeafSystem_[T]):

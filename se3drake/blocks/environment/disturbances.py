@@ -24,10 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.estimation.sensors import add_uniform_noise
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.checks import vector3
 from se3drake.core.scalar import both, select
 
@@ -117,7 +116,7 @@ class WrenchPulse:
         return [float(self.start), self.end]
 
 
-@TemplateSystem.define("WrenchPulseSource_")
+@template_system("WrenchPulseSource_")
 def WrenchPulseSource_(T):
 
     class Impl(LeafSystem_[T]):
@@ -168,7 +167,7 @@ def _declare_landing_events(system, times):
             system.DeclarePeriodicPublishEvent(1e12, tb, system._noop)
 
 
-@TemplateSystem.define("StepLanding_")
+@template_system("StepLanding_")
 def StepLanding_(T):
 
     class Impl(LeafSystem_[T]):

@@ -59,14 +59,13 @@ from typing import Optional
 import numpy as np
 import pydrake.symbolic as sym
 from pydrake.systems.framework import LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.vehicle.vehicle_plant import (
     ATTITUDE_SIZE,
     attitude_on_manifold,
     attitude_to_rotation,
 )
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import STANDARD_GRAVITY
 
 
@@ -197,7 +196,7 @@ class Drag:
         return F
 
 
-@TemplateSystem.define("AerodynamicDrag_")
+@template_system("AerodynamicDrag_")
 def AerodynamicDrag_(T):
 
     class Impl(LeafSystem_[T]):

@@ -104,9 +104,8 @@ from pydrake.systems.primitives import (
     LinearSystem,
     RandomSource,
 )
-from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.checks import vector3
 from se3drake.core.scalar import select
 
@@ -421,7 +420,7 @@ def _discrete_lyapunov(Phi, Q):
 # ---------------------------------------------------------------------------
 # Drake blocks
 # ---------------------------------------------------------------------------
-@TemplateSystem.define("WindSource_")
+@template_system("WindSource_")
 def WindSource_(T):
 
     class Impl(LeafSystem_[T]):

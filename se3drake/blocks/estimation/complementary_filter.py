@@ -53,9 +53,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.systems.framework import BasicVector_, LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import check_rotation, euler_to_rotation, hat, project_to_so3
 
 
@@ -143,7 +142,7 @@ class MeasuredState:
     (the disturbed runs of Section 5.4.1, Figures 5.3-5.4)."""
 
 
-@TemplateSystem.define("ComplementaryFilterSystem_")
+@template_system("ComplementaryFilterSystem_")
 def ComplementaryFilterSystem_(T):
 
     class Impl(LeafSystem_[T]):

@@ -40,9 +40,8 @@ from pydrake.systems.primitives import (
     Demultiplexer,
     RandomSource,
 )
-from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import E3, so3_exp
 
 
@@ -110,7 +109,7 @@ class SensorSuite:
         return self
 
 
-@TemplateSystem.define("AttitudeSensor_")
+@template_system("AttitudeSensor_")
 def AttitudeSensor_(T):
 
     class Impl(LeafSystem_[T]):

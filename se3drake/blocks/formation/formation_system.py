@@ -33,12 +33,11 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem_, ValueProducer
-from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.control.attitude_stabilizer import MAGNITUDE_THRUST
 from se3drake.blocks.control.systems import REFERENCE_SIGNAL_SIZE, reference_jet
 from se3drake.blocks.formation.law import FormationLaw
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 
 
 def translational_port(i):
@@ -57,7 +56,7 @@ def tx_jet_port(i):
     return f"vehicle_{i}/tx_jet"
 
 
-@TemplateSystem.define("FormationController_")
+@template_system("FormationController_")
 def FormationController_(T):
 
     class Impl(LeafSystem_[T]):

@@ -7,16 +7,15 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
-from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.path_following.law import MIN_COS, MIN_ZETA_RATIO
-from se3drake.core._system import Guard, symbolic_quiet
+from se3drake.core._system import Guard, symbolic_quiet, template_system
 
 
 # --------------------------------------------------------------------------
 # The LeafSystem
 # --------------------------------------------------------------------------
-@TemplateSystem.define("PathFollowingController_")
+@template_system("PathFollowingController_")
 def PathFollowingController_(T):
 
     class Impl(LeafSystem_[T]):

@@ -7,10 +7,9 @@ import inspect
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
 from se3drake.blocks.reference.analytic import POSITION, VELOCITY, Hover
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.checks import vector3
 from se3drake.core.geometry import STANDARD_GRAVITY
 
@@ -106,7 +105,7 @@ def check_thrust_margin(reference, translational_law, gravity=STANDARD_GRAVITY, 
 # --------------------------------------------------------------------------
 # the Drake system
 # --------------------------------------------------------------------------
-@TemplateSystem.define("ReferenceTrajectory_")
+@template_system("ReferenceTrajectory_")
 def ReferenceTrajectory_(T):
 
     class Impl(LeafSystem_[T]):

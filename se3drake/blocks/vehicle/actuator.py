@@ -73,9 +73,8 @@ from typing import NamedTuple
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem_
 from pydrake.systems.primitives import Adder
-from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import symbolic_quiet
+from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import STANDARD_GRAVITY
 
 
@@ -130,7 +129,7 @@ def _calc_wrench(model, command, state, vehicle):
     return np.concatenate([u, f, tau])
 
 
-@TemplateSystem.define("Actuator_")
+@template_system("Actuator_")
 def Actuator_(T):
 
     class Impl(LeafSystem_[T]):
@@ -237,7 +236,7 @@ def Actuator_(T):
 Actuator = Actuator_[None]
 
 
-@TemplateSystem.define("Allocation_")
+@template_system("Allocation_")
 def Allocation_(T):
 
     class Impl(LeafSystem_[T]):

@@ -55,9 +55,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.framework import BasicVector_, LeafSystem_
-from pydrake.systems.scalar_conversion import TemplateSystem
 
-from se3drake.core._system import (Guard, SingularConfigurationError, describe_state, first_failed,
+from se3drake.core._system import (template_system, Guard, SingularConfigurationError, describe_state, first_failed,
                                    symbolic_quiet)
 from se3drake.core.geometry import (
     E3,
@@ -200,7 +199,7 @@ def vehicle_derivatives(x, v, attitude, Omega, u, f_dist, tau_dist, mass, gravit
     return v, dv, dA, dW
 
 
-@TemplateSystem.define("VehiclePlant_")
+@template_system("VehiclePlant_")
 def VehiclePlant_(T):
 
     class Impl(LeafSystem_[T]):

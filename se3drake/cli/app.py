@@ -24,7 +24,6 @@ import sys
 
 from se3drake.cli.messages import say as _say
 from se3drake.cli.robustness_options import add_parser as _robustness_parser
-from se3drake.core._system import SingularConfigurationError
 from se3drake.core.errors import (
     EXIT_INPUT,
     EXIT_INTERNAL,
@@ -82,6 +81,7 @@ def main(argv=None):
     # A verb's layers (Drake's systems, the studies) load only when it runs, so that
     # `se3drake --help` and a bad option answer at once.
     from se3drake.cli import verbs  # deferred: the verbs' layers, loaded on use
+    from se3drake.core._system import SingularConfigurationError  # deferred: pydrake
     try:
         verbs.resolve_names(args)
         return getattr(verbs, args.func)(args)

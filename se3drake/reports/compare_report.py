@@ -3,6 +3,7 @@
 
 import numpy as np
 
+from se3drake.reports.plots import plot_overlay
 from se3drake.run.tables import output_dir
 from se3drake.studies.compare import COLUMNS, goal_text
 
@@ -18,8 +19,6 @@ def _fmt(v, key="settling_time_s"):
 def write_comparison(rows, runs, first, out_dir, command=None, force=False):
     """Write comparison.json, comparison.md and comparison.png (staged, then renamed
     into place with comparison.json last); ``out_dir`` a folder or an OutputDir."""
-    # deferred: se3drake.reports.plots imports matplotlib
-    from se3drake.reports.plots import plot_overlay
     out = output_dir(out_dir, force, verb="compare")
     try:
         _write_comparison(out, rows, runs, first, command, plot_overlay)

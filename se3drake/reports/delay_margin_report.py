@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from se3drake.reports.figure import new_figure
 from se3drake.core.outputs import strict_json
 
 
@@ -122,11 +123,7 @@ def markdown(rep):
 
 
 def _figure(size=(7, 4.5)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=size, dpi=120)
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(size, 120, layout=None)
 
 
 def _plot_radius(rep, path):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from se3drake.reports.figure import new_figure
 from se3drake.core.outputs import strict_json
 
 
@@ -62,10 +63,7 @@ def delay_markdown(rep):
 
 
 def plot_delay(rep, path, sim_path=None):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(6.5, 4.0), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((6.5, 4.0), 110)
     ax = fig.add_subplot(1, 1, 1)
     m = rep["margin"]
     d = 1e3 * np.array(m["delays_s"])
@@ -84,8 +82,7 @@ def plot_delay(rep, path, sim_path=None):
     fig.savefig(path)
     sim = rep.get("simulation_check")
     if sim and sim_path is not None:
-        fig = Figure(figsize=(6.5, 4.0), dpi=110, layout="constrained")
-        FigureCanvasAgg(fig)
+        fig = new_figure((6.5, 4.0), 110)
         ax = fig.add_subplot(1, 1, 1)
         for r in sim["runs"]:
             ax.semilogy(r["t"], np.maximum(r["deviation"], 1e-12),

@@ -30,6 +30,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
+from se3drake.reports.figure import new_figure
 from se3drake.core.files import shipped
 from se3drake.core.outputs import OutputDir, atomic_write_text, prepare, strict_json
 from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario
@@ -169,10 +170,7 @@ def summary_markdown(result: Dict[str, Any], heading="#") -> List[str]:
 
 def plot_histograms(result: Dict[str, Any], path) -> Path:
     """Histograms of settling times, excursions and angles travelled (PNG)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(10.0, 3.6), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((10.0, 3.6), 110)
     res = result["results"]
     panels = [
         ([r["settling_time_s"] for r in res if r["converged"]],
@@ -274,10 +272,7 @@ def unwinding_markdown(u: Dict[str, Any], heading="#") -> List[str]:
 
 
 def plot_unwinding(u: Dict[str, Any], path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(10.0, 3.4), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((10.0, 3.4), 110)
     axes = [fig.add_subplot(1, 3, i + 1) for i in range(3)]
     for (sign, r), c in zip(u["laws"].items(), ("tab:red", "tab:blue", "tab:green")):
         tr = r.get("trajectory")

@@ -27,10 +27,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
 
+from se3drake.reports.figure import new_figure
 from se3drake.blocks.control.euler_attitude import euler_from_rotation
 from se3drake.run.summary import SETTLING_BAND, settling_time
 
@@ -77,9 +75,7 @@ _LOG_FLOOR = 1e-12
 # helpers
 # --------------------------------------------------------------------------
 def _new_figure():
-    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(FIGSIZE, DPI, three_d=True)
 
 
 def _save(fig, out_dir, name):

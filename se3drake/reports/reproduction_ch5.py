@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from se3drake.reports.plots import plot_estimator, plot_position_run
 from se3drake.core.files import shipped
 from se3drake.core.geometry import rotation_angle
 from se3drake.reports.reproduction_common import _figures_link, _fmt, _scenario_path
@@ -46,8 +47,6 @@ def chapter5(figures_dir=None, stream=None):
         s["oscillations"] = _oscillations(res)
         data[name] = s
         if figures_dir is not None:
-            # deferred: se3drake.reports.plots imports matplotlib
-            from se3drake.reports.plots import plot_position_run
             plot_position_run(Path(figures_dir) / name, res.t, res.x, res.v, res.R, res.u,
                               np.asarray(sc.target_position, float), title=name,
                               hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
@@ -212,13 +211,9 @@ def section_5_4_estimation(exact, figures_dir=None, stream=None):
             s["max_bias_estimate_radps"] = float(res.extra["b_hat"].max())
             s["initial_estimate_error_rad"] = float(ang[0])
             if figures_dir is not None:
-                # deferred: se3drake.reports.plots imports matplotlib
-                from se3drake.reports.plots import plot_estimator
                 plot_estimator(Path(figures_dir) / name, res.t, res.extra["R_hat"], res.R,
                                res.extra["b_hat"], sc.sensors.gyro_bias, title=name)
         if figures_dir is not None:
-            # deferred: se3drake.reports.plots imports matplotlib
-            from se3drake.reports.plots import plot_position_run
             plot_position_run(Path(figures_dir) / name, res.t, res.x, res.v, res.R, res.u,
                               np.asarray(sc.target_position, float), title=name,
                               hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)

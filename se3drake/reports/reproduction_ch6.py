@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from se3drake.reports.plots import plot_actuators, plot_position_run
 from se3drake.blocks.control.euler_attitude import euler_from_rotation
 from se3drake.reports.reproduction_common import _figures_link, _fmt, _scenario_path
 from se3drake.run.simulate import run
@@ -115,8 +116,6 @@ def chapter6(figures_dir=None, stream=None):
         if name == QUASI_STEADY:
             continue
         if figures_dir is not None:
-            # deferred: se3drake.reports.plots imports matplotlib
-            from se3drake.reports.plots import plot_actuators, plot_position_run
             d = Path(figures_dir) / name
             plot_position_run(d, res.t, res.x, res.v, res.R, res.u,
                               np.asarray(sc.target_position, float), title=name,

@@ -30,6 +30,7 @@ from typing import Any, Dict, List
 
 import numpy as np
 
+from se3drake.reports.figure import new_figure
 from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare, strict_json
 from se3drake.reports.montecarlo_report import write_failures
 from se3drake.scenarios.robustness import UNITS, RobustnessSpec
@@ -73,11 +74,7 @@ def _params_text(p: Dict[str, Any]) -> str:
 
 
 def _figure(size):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=size, dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(size, 110)
 
 
 def _save(fig, path) -> Path:

@@ -10,6 +10,8 @@ from typing import Any, Dict
 
 import numpy as np
 
+from se3drake.reports.plots import plot_actuators, plot_estimator, plot_position_run
+from se3drake.reports.figure import new_figure
 from se3drake.reports.animation import write_animation, write_formation_animation
 from se3drake.run.formation_run import (CONVERGED_M, FORMATION_ABSENT_MEANINGS,
                                         FormationRunResult, summarize_formation)
@@ -67,10 +69,7 @@ def _commit(out, files, summary, absent):
 def plot_formation_run(out_dir, res: FormationRunResult, name="formation.png"):
     """Every path in three views (top x1-x2, side x1-x3, front x2-x3; x3 down drawn up)
     with the places in the formation at the end, and the formation error (log scale)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(9.0, 7.0), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((9.0, 7.0), 110)
     X = res.x
     n = X.shape[1]
     ref_end = reference_position(res.scenario, res.t[-1])
@@ -187,11 +186,7 @@ def write_path_outputs(res: PathRunResult, out_dir, plots=True, meshcat=False, f
 
 def plot_path_run(out_dir, res: PathRunResult):
     """Figures 3.4-3.5: 3D path, speed, roll/pitch/yaw, thrust (one PNG, 2x2)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401
-    fig = Figure(figsize=(8.0, 6.0), dpi=120, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure((8.0, 6.0), 120, three_d=True)
     X, t = res.state, res.t
     ax = fig.add_subplot(2, 2, 1, projection="3d")
     C = res.law.path.points
@@ -239,8 +234,6 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
         summary = table.note(summarize(res))
         stage = out.staging
         if plots and len(res.t) >= 2:
-            # deferred: se3drake.reports.plots imports matplotlib
-            from se3drake.reports.plots import plot_position_run
             sc = res.scenario
             target = (reference_positions(sc, res.t) if sc.reference is not None
                       else np.asarray(sc.target_position, dtype=float))
@@ -248,13 +241,9 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
                                       title=sc.name,
                                       hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
             if "b_hat" in res.extra:
-                # deferred: se3drake.reports.plots imports matplotlib
-                from se3drake.reports.plots import plot_estimator
                 paths += plot_estimator(stage, res.t, res.extra["R_hat"], res.R,
                                         res.extra["b_hat"], _gyro_bias(sc), title=sc.name)
             if "applied_command" in res.extra:
-                # deferred: se3drake.reports.plots imports matplotlib
-                from se3drake.reports.plots import plot_actuators
                 paths += plot_actuators(stage, res.t, sc.actuator, res.extra, res.R,
                                         res.Omega, title=sc.name)
             for p in paths:

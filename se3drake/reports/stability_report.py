@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from se3drake.reports.figure import new_figure
 from se3drake.core.outputs import strict_json
 
 
@@ -50,10 +51,7 @@ def write_report(report, out_dir):
 
 
 def _pole_map(report, path):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(7, 5), dpi=120)
-    FigureCanvasAgg(fig)
+    fig = new_figure((7, 5), 120, layout=None)
     ax = fig.add_subplot(1, 1, 1)
     lam = np.array(report["eigenvalues"])
     spur = np.array(report["spurious_eigenvalues"]).reshape(-1, 2)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from se3drake.reports.figure import new_figure
 from se3drake.core.files import analysis_dir
 from se3drake.core.outputs import atomic_write_bytes, atomic_write_text
 from se3drake.studies.tracking_vs_path import COMMAND, RUNS, StudySettings, study
@@ -251,11 +252,7 @@ def markdown(rep, figures_dir="figures"):
 # -- figures ----------------------------------------------------------------------------
 
 def _figure(size):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=size, dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(size, 110, layout=None)
 
 
 def _save(fig, path):

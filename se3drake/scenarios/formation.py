@@ -82,6 +82,7 @@ from se3drake.scenarios.common import Simulation, Vehicle, _first_line, locate_s
 from se3drake.scenarios.kinds import is_formation_scenario_text
 from se3drake.scenarios.validation import (
     BACKENDS,
+    check_block,
     MAGNITUDE_UNITS,
     check_delay,
     check_events,
@@ -409,13 +410,8 @@ def validate_formation(sc: FormationScenario, duration=None):
         initial_attitude(m, f"{key}.initial")
         check_magnitude(_three(m.offset, f"{key}.offset", "3 finite numbers (the vehicle's "
                                "place in the formation, m)"), f"{key}.offset")
-        for name, law in (("extraction", m.extraction), ("tracker", m.tracker)):
-            try:
-                law.check()
-            except InputError:
-                raise
-            except ValueError as e:
-                raise InputError(f"{key}.{name} (!{type(law).__name__}): {e}") from e
+        check_block(m.extraction, f"{key}.extraction")
+        check_block(m.tracker, f"{key}.tracker")
         if m.extraction.representation != m.tracker.representation:
             raise InputError(f"{key}: extraction (!{type(m.extraction).__name__}) and tracker "
                              f"(!{type(m.tracker).__name__}) work on different attitude "

@@ -55,6 +55,7 @@ from se3drake.scenarios.kinds import is_path_scenario_text, top_level_keys
 from se3drake.scenarios.robustness import RobustnessSpec, parse_spec, split_robustness
 from se3drake.scenarios.validation import (
     BACKENDS,
+    check_block,
     MAGNITUDE_UNITS,
     check_delay,
     check_events,
@@ -278,14 +279,9 @@ def validate(sc: Scenario, duration=None):
         raise InputError(f"target_position must be 3 numbers, got {sc.target_position}")
     check_magnitude(xbar, "target_position")
     T = check_simulation(sc.simulation, duration=duration)
-    for key, law, arg in (("translational", sc.translational, (v.gravity,)),
-                          ("extraction", sc.extraction, ()), ("tracker", sc.tracker, ())):
-        try:
-            law.check(*arg)
-        except InputError:
-            raise
-        except ValueError as e:
-            raise InputError(f"{key} (!{type(law).__name__}): {e}") from e
+    check_block(sc.translational, "translational", v.gravity)
+    check_block(sc.extraction, "extraction")
+    check_block(sc.tracker, "tracker")
     if sc.extraction.representation != sc.tracker.representation:
         raise InputError(f"extraction ({type(sc.extraction).__name__}) and tracker "
                          f"({type(sc.tracker).__name__}) work on different attitude "
@@ -318,14 +314,8 @@ def validate(sc: Scenario, duration=None):
         raise InputError(f"extraction (!{type(sc.extraction).__name__}): {e} (the hover "
                          f"point: {point})") from e
     for key in ("wind", "drag"):
-        block = getattr(sc, key)
-        if block is not None:
-            try:
-                block.check()
-            except InputError:
-                raise
-            except ValueError as e:
-                raise InputError(f"{key} (!{type(block).__name__}): {e}") from e
+        if getattr(sc, key) is not None:
+            check_block(getattr(sc, key), key)
     if sc.wind is not None:
         if sc.drag is None:
             raise InputError("wind is given but there is no drag: the air's velocity acts "

@@ -299,4 +299,15 @@ def as_input_error(e: Exception, where: str) -> InputError:
     return InputError(f"{where}: {e}" if where else str(e))
 
 
+def check_block(block, where: str, *args):
+    """``block.check(*args)`` (a law's or a block's conditions); its ValueError as an
+    InputError naming the key and the block's tag: ``where (!Tag): why``."""
+    try:
+        return block.check(*args)
+    except InputError:
+        raise
+    except ValueError as e:
+        raise InputError(f"{where} (!{type(block).__name__}): {e}") from e
+
+
 BACKENDS = ("compiled", "diagram")

@@ -39,13 +39,13 @@ from se3drake.scenarios.formation import (FormationScenario, FormationScenarioEr
                                           load_formation, validate_formation)
 from se3drake.scenarios import library
 from se3drake.scenarios.kinds import scenario_kind
+from se3drake.scenarios.vehicles import check_not_vehicle_file
 from se3drake.scenarios.path import (PathScenario, PathScenarioError, bound_warning,
                                      build_law, dump_path_scenario, load_path_scenario,
                                      validate_path_scenario)
 from se3drake.scenarios.show import header_for, read_robustness, show_position_text, show_text
 from se3drake.scenarios.tracking import Scenario, load_scenario, validate
 from se3drake.scenarios.validation import read_scenario_text
-from se3drake.scenarios.vehicles import check_not_vehicle_file
 from se3drake.reports.delay_margin_report import write_report as write_delay_margin_report
 from se3drake.reports.formation_analysis_report import write_delay_report
 from se3drake.studies.delay_margin import delay_margin_report, parse_scale_gains
@@ -364,9 +364,9 @@ _BY_NAME = {k.name: k for k in KINDS}
 def kind_of_file(path) -> ScenarioKind:
     """The kind of the scenario file ``path`` (None: the embedded default, a position
     loop).  A path that is not a readable file is left to the position loader, whose
-    messages name what is wrong with it.  A vehicle file is refused here, for every
-    verb: an InputError saying what it is and how a scenario uses it
-    (:func:`se3drake.scenarios.vehicles.check_not_vehicle_file`)."""
+    messages name what is wrong with it.  A vehicle file is refused, an InputError
+    saying what it is and how a scenario uses it (the verbs check it before any output
+    folder is made: :func:`se3drake.scenarios.library.scenario_file`)."""
     if path is None or not Path(path).is_file():
         return _BY_NAME["position"]
     check_not_vehicle_file(path)
@@ -389,7 +389,6 @@ def kind_named(name: str) -> ScenarioKind:
 def load_any(path, duration: Optional[float] = None):
     """Any kind of scenario file, loaded and validated: (kind, scenario).  ``path`` is a
     file, or a shipped scenario's name (:func:`se3drake.scenarios.library.resolve`)."""
-    path = library.resolve(path)
-    library.check_found(path)
+    path = library.scenario_file(path)
     kind = kind_of_file(path)
     return kind, kind.load(path, duration=duration)

@@ -27,25 +27,16 @@ from se3drake.reports.reproduction import main as reproduce
 from se3drake.reports.stability_report import write_report as write_stability_report
 from se3drake.run.tables import output_dir
 from se3drake.scenarios import library
-from se3drake.scenarios.vehicles import check_not_vehicle_file
 from se3drake.studies.compare import compare
 
 
 def resolve_names(args):
-    """A verb's scenario arguments, each a file or a shipped name
-    (:func:`se3drake.scenarios.library.resolve`); InputError naming one that is
-    neither, with the shipped names close to it, or one that is a vehicle file
-    (:func:`se3drake.scenarios.vehicles.check_not_vehicle_file`: before any output
-    folder is made; the loaders refuse it too, for the Python API)."""
+    """A verb's scenario arguments, each a file or a shipped name, checked before any
+    output folder is made (:func:`se3drake.scenarios.library.scenario_file`)."""
     if getattr(args, "scenario", None) is not None:
-        args.scenario = library.resolve(args.scenario)
-        library.check_found(args.scenario)
-        check_not_vehicle_file(args.scenario)
+        args.scenario = library.scenario_file(args.scenario)
     if getattr(args, "scenarios", None):
-        args.scenarios = [library.resolve(s) for s in args.scenarios]
-        for s in args.scenarios:
-            library.check_found(s)
-            check_not_vehicle_file(s)
+        args.scenarios = [library.scenario_file(s) for s in args.scenarios]
 
 
 def check_options(args):

@@ -21,7 +21,7 @@ import yaml
 
 from se3drake.core.errors import InputError
 from se3drake.core.files import DIAGRAMS
-from se3drake.scenarios.vehicles import is_vehicle_file
+from se3drake.scenarios.vehicles import check_not_vehicle_file, is_vehicle_file
 
 
 @dataclass(frozen=True)
@@ -116,6 +116,19 @@ def not_found_hint(ref) -> str:
         close = [n for n in every if Path(n).name == Path(stem).name][:3]
     tip = "; `se3drake scenarios` lists the shipped ones by name"
     return (f" (did you mean {', '.join(close)}?{tip})" if close else f" ({tip[2:]})")
+
+
+def scenario_file(ref):
+    """What a scenario argument names, checked once for every verb and the Python API:
+    the file itself or the shipped one of that name (:func:`resolve`); InputError if it
+    is neither (:func:`check_found`) or a vehicle file, which is no scenario
+    (:func:`se3drake.scenarios.vehicles.check_not_vehicle_file`).  None stays None (the
+    embedded default)."""
+    ref = resolve(ref)
+    check_found(ref)
+    if ref is not None:
+        check_not_vehicle_file(ref)
+    return ref
 
 
 def check_found(ref):

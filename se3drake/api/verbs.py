@@ -65,11 +65,10 @@ def _resolve(scenario, duration=None):
 
 
 def _file(ref):
-    """The file a scenario argument means: a file, or a shipped scenario's name (as
-    :func:`se3drake.api.kinds.load_any` resolves it; InputError when it is neither)."""
-    path = library.resolve(ref)
-    library.check_found(path)
-    return os.fspath(path)
+    """The file a scenario argument means: a file, or a shipped scenario's name, checked
+    as :func:`se3drake.api.kinds.load_any` checks it
+    (:func:`se3drake.scenarios.library.scenario_file`)."""
+    return os.fspath(library.scenario_file(ref))
 
 
 def _position(scenario, verb):

@@ -144,65 +144,85 @@ class CompiledLoopSystem(LeafSystem):
         output.SetFromVector(self.functions.y[name][:self.functions.size[name]])
 
     def _fail(self, name, rc, context):
-        """The SingularConfigurationError of a failed generated function: the block by
-        class and Drake system name (``VehiclePlant 'plant'``, as the diagram backend's
-        messages name it by class), the failed condition or the entry that is not
-        finite (a state by name, an output by port and index), the time and state."""
-        t = context.get_time()
-        x = context.get_continuous_state_vector().CopyToVector()
-        value = float(self.functions.g[0])
-        f = self._fn[name]
-        plan = self.plan
-        if rc > 0:
-            guard = plan["guards"][f["guards"][rc - 1]]
-            why = guard["message"].format(value=value)
-            raise SingularConfigurationError(
-                f"{block_label(plan, guard['block'])} at t = {t:.6g} s: {why}; "
-                f"{self._block_inputs(guard['block'], context)}state = {describe_state(x)} "
-                "(compiled loop)")
-        owner = plan.get("state_owner")
-        out = next((o for o in plan["outputs"] if o.get("function") == name), None)
-        finite = np.isfinite(value)
-        if name == "derivatives":
-            i = int(value) if finite and 0 <= value < self._n else None
-            k = owner[i] if owner and i is not None else -1
-            who = block_label(plan, k) if k >= 0 else "compiled loop"
-            what = ("the derivatives" if i is None else
-                    f"the derivative of {'its state ' if k >= 0 else ''}"
-                    f"{plan['state_names'][i]}")
-        elif out is not None:
-            ks, ps = out["block"]
-            who = block_label(plan, ks)
-            port = out["name"].split(".", 1)[-1]
-            what = (f"its output {port!r}[{int(value)}]" if finite and
-                    0 <= value < out["size"] else f"its output {port!r}")
-        else:
-            who, what = "compiled loop", f"the function {name}"
-        how = "is not finite" + ("" if finite else
-                                 " (a math domain error in the generated Python)")
-        raise SingularConfigurationError(
-            f"{who} at t = {t:.6g} s: {what} {how}; state = {describe_state(x)} "
-            "(compiled loop)")
+        """Raise the SingularConfigurationError of a failed generated function (see
+        :func:`failure_error`), at the context's time and state."""
+        inputs = self._block_inputs_at(context)
+        raise failure_error(self.plan, self.functions, name, rc, context.get_time(),
+                            context.get_continuous_state_vector().CopyToVector(), inputs)
 
-    def _block_inputs(self, block, context):
-        """'port = [...]; ' for the inputs of a compiled block (for error messages)."""
-        rep = self.plan.get("guard_reports", {}).get(str(block))
-        if rep is None:
-            return ""
-        name = rep["function"]
-        for port, lo, hi in self._slots[name]:
-            self._z[lo:hi] = port.Eval(context)
-        self.functions.call[name]()
-        y = self.functions.y[name]
-        text, i = "", 0
-        for port, size in rep["ports"]:
-            text += f"{port} = {describe_state(y[i:i + size])}; "
-            i += size
+    def _block_inputs_at(self, context):
+        def text(block):
+            rep = self.plan.get("guard_reports", {}).get(str(block))
+            if rep is None:
+                return ""
+            for port, lo, hi in self._slots[rep["function"]]:
+                self._z[lo:hi] = port.Eval(context)
+            return block_inputs_text(self.plan, self.functions, block)
         return text
 
     def _project(self, context, state):
         xc = state.get_mutable_continuous_state().get_mutable_vector()
         xc.SetFromVector(self.functions.project(xc.CopyToVector()))
+
+
+def failure_error(plan, functions, name, rc, t, x, block_inputs=None):
+    """The SingularConfigurationError of a failed generated function ``name`` (its
+    return code ``rc``, the guard value in ``functions.g``) at time ``t`` and continuous
+    state ``x``: the block by class and Drake system name (``VehiclePlant 'plant'``, as
+    the diagram backend's messages name it by class), the failed condition or the entry
+    that is not finite (a state by name, an output by port and index), the time and
+    state.  ``block_inputs(block)`` gives the guarded block's inputs as text (the
+    function's ``z`` already holds the time, state and any kept inputs); the Drake
+    block and the batched integrator (:mod:`se3drake.run.batch`) both raise this."""
+    value = float(functions.g[0])
+    f = next(f for f in plan["functions"] if f["name"] == name)
+    if rc > 0:
+        guard = plan["guards"][f["guards"][rc - 1]]
+        why = guard["message"].format(value=value)
+        inputs = block_inputs(guard["block"]) if block_inputs is not None else ""
+        return SingularConfigurationError(
+            f"{block_label(plan, guard['block'])} at t = {t:.6g} s: {why}; "
+            f"{inputs}state = {describe_state(x)} (compiled loop)")
+    n = plan["num_states"]
+    owner = plan.get("state_owner")
+    out = next((o for o in plan["outputs"] if o.get("function") == name), None)
+    finite = np.isfinite(value)
+    if name == "derivatives":
+        i = int(value) if finite and 0 <= value < n else None
+        k = owner[i] if owner and i is not None else -1
+        who = block_label(plan, k) if k >= 0 else "compiled loop"
+        what = ("the derivatives" if i is None else
+                f"the derivative of {'its state ' if k >= 0 else ''}"
+                f"{plan['state_names'][i]}")
+    elif out is not None:
+        ks, ps = out["block"]
+        who = block_label(plan, ks)
+        port = out["name"].split(".", 1)[-1]
+        what = (f"its output {port!r}[{int(value)}]" if finite and
+                0 <= value < out["size"] else f"its output {port!r}")
+    else:
+        who, what = "compiled loop", f"the function {name}"
+    how = "is not finite" + ("" if finite else
+                             " (a math domain error in the generated Python)")
+    return SingularConfigurationError(
+        f"{who} at t = {t:.6g} s: {what} {how}; state = {describe_state(x)} "
+        "(compiled loop)")
+
+
+def block_inputs_text(plan, functions, block) -> str:
+    """'port = [...]; ' for the inputs of compiled block ``block`` (for a failed guard's
+    message), evaluated by its unguarded inputs function on the ``z`` already set."""
+    rep = plan.get("guard_reports", {}).get(str(block))
+    if rep is None:
+        return ""
+    name = rep["function"]
+    functions.call[name]()
+    y = functions.y[name]
+    text, i = "", 0
+    for port, size in rep["ports"]:
+        text += f"{port} = {describe_state(y[i:i + size])}; "
+        i += size
+    return text
 
 
 # -- putting it together --------------------------------------------------------------

@@ -19,6 +19,7 @@ import pydrake
 
 from se3drake.core.files import PACKAGE_DIR
 from se3drake.core.progress import PhaseProgress
+from se3drake.run.batch_c import RUNNER_DECL, runner_source
 
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
@@ -144,7 +145,12 @@ class _Functions:
         self.y = {n: np.zeros(max(1, s)) for n, s in self.size.items()}
         self.kind = "python"
         self._pbuf = None
-        lib = build_library(c_source, progress) if prefer_c else None
+        self.num_states = int(plan["num_states"])
+        #: the compiled integrator (:mod:`se3drake.run.batch`), in the C library only.
+        self.run = None
+        runner = runner_source(self.names, [self.size[n] for n in self.names],
+                               self.num_states)
+        lib = build_library(c_source + runner, progress) if prefer_c else None
         if lib is not None:
             try:
                 import cffi
@@ -158,7 +164,8 @@ class _Functions:
             handle = _LOADED.get(str(lib))
             if handle is None:
                 decl = "".join(f"int {n}(const double*, double*, double*);\n"
-                               for n in self.names) + "void project(double*);\n"
+                               for n in self.names) + "void project(double*);\n" \
+                    + RUNNER_DECL
                 local = cffi.FFI()
                 local.cdef(decl)
                 handle = (local, local.dlopen(str(lib)))
@@ -170,6 +177,7 @@ class _Functions:
             self.call = {n: partial(getattr(dl, n), zp, local.cast("double*", self.y[n].ctypes.data), gp)
                          for n in self.names}
             self._project = dl.project
+            self.run = dl.se3_run
             self._cast = local
             self.kind = "c"
             self.library = lib

@@ -162,14 +162,11 @@ from typing import Optional
 import numpy as np
 
 from se3drake.blocks.control.attitude_stabilizer import MAGNITUDE_THRUST
-from se3drake.blocks.control.nested_saturation import (
-    NestedSaturation,
-    minus,
-    plus_scaled,
-)
+from se3drake.blocks.control.nested_saturation import NestedSaturation
+from se3drake.blocks.formation import member
 from se3drake.blocks.formation.graph import Graph
 from se3drake.core.checks import per_axis
-from se3drake.core.geometry import E3, STANDARD_GRAVITY
+from se3drake.core.geometry import STANDARD_GRAVITY
 
 # -- the law --------------------------------------------------------------------------
 
@@ -337,46 +334,42 @@ class FormationLaw:
             reference: None (x_d = reference_point, v_d = 0), or (x_d, v_d, ...).
             held: None, or {j: (x_j, v_j)} what i receives of its neighbours (held).
         """
-        e = ev = None
+        nbrs = []
         for j, w, dp in self._nb[i]:
             xj, vj = (x[j], v[j]) if held is None else held[j]
-            de = x[i] - xj
-            if np.any(dp != 0.0):
-                de = de - dp
-            dv = v[i] - vj
-            if w != 1.0:
-                de, dv = w * de, w * dv
-            e = de if e is None else e + de
-            ev = dv if ev is None else ev + dv
-        bi = self._b[i]
-        if bi > 0:
-            if reference is None:
-                pe, pv = x[i] - self._target[i], v[i]
-            else:
-                pe = x[i] - (reference[0] + self._P[i])
-                pv = v[i] - reference[1]
-            if bi != 1.0:
-                pe, pv = bi * pe, bi * pv
-            e = pe if e is None else e + pe
-            ev = pv if ev is None else ev + pv
-        return e, ev
+            nbrs.append((w, xj, vj, dp if np.any(dp != 0.0) else None))
+        pin = None
+        if self._b[i] > 0:
+            pin = ((self._target[i], None) if reference is None else
+                   (reference[0] + self._P[i], reference[1]))
+        return member.coupled_errors(x[i], v[i], nbrs, self._b[i], pin)
+
+    def member_gains(self):
+        """``(M1, M2, K1, K2, K1/K2, g)``: the constants of every vehicle's steps
+        (:mod:`se3drake.blocks.formation.member`)."""
+        M1, M2, K1, K2 = self._arrays
+        return M1, M2, K1, K2, K1 / K2, float(self.gravity)
+
+    def member_weights(self, i):
+        """(a_ij of the vehicles i listens to, by j; b_i)."""
+        return [w for _, w, _ in self._nb[i]], float(self._b[i])
+
+    def member_offsets(self, i, reference_input=False):
+        """The numbers vehicle i's share of the law takes at run time
+        (:class:`~se3drake.blocks.formation.member_system.FormationMemberController`'s
+        ``offsets``): ``p_i - p_j`` per neighbour (by j), then, when pinned, its target
+        ``x_d + p_i`` (regulation) or ``p_i`` (added to the reference's x_d)."""
+        parts = [dp for _, _, dp in self._nb[i]]
+        if self._b[i] > 0:
+            parts.append(self._P[i] if reference_input else self._target[i])
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     def _rate_sum(self, i, own, others, ref_term, held):
         """sum_j a_ij (own - others[j]) + b_i (own - ref_term) (ref_term None: own);
         a held neighbour contributes ``a_ij own`` (its signal's derivative is 0)."""
-        out = None
-        for j, w, _ in self._nb[i]:
-            d = own if held is not None else own - others[j]
-            if w != 1.0:
-                d = w * d
-            out = d if out is None else out + d
-        bi = self._b[i]
-        if bi > 0:
-            d = minus(own, ref_term)
-            if bi != 1.0:
-                d = bi * d
-            out = d if out is None else out + d
-        return out
+        weights = [w for _, w, _ in self._nb[i]]
+        return member.rate_sum(own, weights, None if held is not None else
+                               [others[j] for j, _, _ in self._nb[i]], self._b[i], ref_term)
 
     # -- the jets --------------------------------------------------------------------------
     def jets(self, states, masses, thrust_laws=None, reference=None, held=None):
@@ -398,9 +391,7 @@ class FormationLaw:
             raise ValueError(f"FormationLaw.jets: {n} vehicles, got {len(states)} states "
                              f"and {len(masses)} masses")
         tls = [MAGNITUDE_THRUST] * n if thrust_laws is None else list(thrust_laws)
-        M1, M2, K1, K2 = self._arrays
-        r = K1 / K2
-        grav = float(self.gravity)
+        gains = self.member_gains()
         if reference is None:
             ad = jd = sd = None
         else:
@@ -411,56 +402,28 @@ class FormationLaw:
         L1 = []
         for i in range(n):
             e, ev = self.errors(i, x, v, reference, None if held is None else held[i])
-            b0 = K1 * e + r * ev
-            t1 = np.tanh(b0 / M1)
-            a0 = K2 * ev + M1 * t1
-            t2 = np.tanh(a0 / M2)
-            T0 = -masses[i] * (minus(grav * E3, ad) + M2 * t2)
-            L1.append((ev, t1, t2, T0))
+            L1.append(member.thrust(gains, e, ev, masses[i], ad))
         # layer 2: the accelerations along the loop (the tracker's thrust)
-        Re3, RWe3, u1, acc = [], [], [], []
-        for i in range(n):
-            R, W = states[i][2], states[i][3]
-            b3 = R[:, 2]
-            bw = R @ np.array([W[1], -W[0], 0.0 * W[0]])       # R (Omega x e3)
-            u = tls[i].value(L1[i][3], b3)
-            Re3.append(b3)
-            RWe3.append(bw)
-            u1.append(u)
-            acc.append(grav * E3 - (u / masses[i]) * b3)
+        L2 = [member.acceleration(gains, L1[i][3], states[i][2], states[i][3], tls[i],
+                                  masses[i]) for i in range(n)]
+        acc = [a[3] for a in L2]
         # layer 3: dT_d (needs the neighbours' accelerations)
         L3 = []
         for i in range(n):
-            ev, t1, t2, T0 = L1[i]
             hi = None if held is None else held[i]
             # de_i/dt: ev_i itself with live neighbours; with held ones their rates are 0
-            ed = ev if hi is None else self._rate_sum(
+            ed = L1[i][0] if hi is None else self._rate_sum(
                 i, v[i], v, None if reference is None else reference[1], hi)
             ea = self._rate_sum(i, acc[i], acc, ad, hi)
-            b1 = K1 * ed + r * ea
-            c1 = 1.0 - t1 * t1
-            a1 = K2 * ea + c1 * b1
-            c2 = 1.0 - t2 * t2
-            T1 = plus_scaled(-masses[i] * c2 * a1, masses[i], jd)
-            L3.append((ea, b1, c1, a1, c2, T1))
+            L3.append(member.thrust_rate(gains, L1[i], ed, ea, masses[i], jd))
         # layer 4: the jerks
-        jerk = []
-        for i in range(n):
-            T1 = L3[i][5]
-            du1 = tls[i].rate(L1[i][3], T1, Re3[i], RWe3[i], u1[i])
-            jerk.append(-(du1 * Re3[i] + u1[i] * RWe3[i]) / masses[i])
+        jerk = [member.jerk(L1[i], L2[i], L3[i], tls[i], masses[i]) for i in range(n)]
         # layer 5: d2T_d (needs the neighbours' jerks)
         out = []
         for i in range(n):
-            ev, t1, t2, T0 = L1[i]
-            ea, b1, c1, a1, c2, T1 = L3[i]
             ej = self._rate_sum(i, jerk[i], jerk, jd, None if held is None else held[i])
-            b2 = K1 * ea + r * ej
-            s1_2 = c1 * b2 - 2.0 * t1 * c1 / M1 * b1 * b1
-            a2 = K2 * ej + s1_2
-            T2 = plus_scaled(-masses[i] * (c2 * a2 - 2.0 * t2 * c2 / M2 * a1 * a1),
-                             masses[i], sd)
-            out.append(np.concatenate([T0, T1, T2, x[i], v[i], acc[i]]))
+            T2 = member.thrust_second(gains, L1[i], L3[i], ej, masses[i], sd)
+            out.append(np.concatenate([L1[i][3], L3[i][5], T2, x[i], v[i], acc[i]]))
         return out
 
     def point_mass_field(self, x, v, masses=None, reference=None):

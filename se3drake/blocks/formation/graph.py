@@ -5,9 +5,13 @@ spanning tree for consensus).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
+
+#: eigenvalues of the last few L + B, by the matrix's digest (Graph.eigenvalues).
+_EIGENVALUES: dict = {}
 
 
 # -- the graph ------------------------------------------------------------------------
@@ -183,8 +187,24 @@ class Graph:
         return self.laplacian + self.pinning_matrix
 
     def eigenvalues(self):
-        """Eigenvalues of ``L + B`` (complex array, N)."""
-        return np.linalg.eigvals(self.matrix()).astype(complex)
+        """Eigenvalues of ``L + B`` (complex array, N).  A symmetric ``L + B`` (an
+        undirected graph) takes the symmetric solver, a triangular one (a tree numbered
+        from its root) its diagonal; the last few are remembered by the matrix (a large
+        team's law is checked more than once: 1000 vehicles take seconds)."""
+        M = self.matrix()
+        key = hashlib.sha256(M.tobytes() + str(M.shape).encode()).hexdigest()
+        vals = _EIGENVALUES.get(key)
+        if vals is None:
+            if np.array_equal(M, M.T):
+                vals = np.linalg.eigvalsh(M).astype(complex)
+            elif not np.any(np.triu(M, 1)) or not np.any(np.tril(M, -1)):
+                vals = np.diag(M).astype(complex)
+            else:
+                vals = np.linalg.eigvals(M).astype(complex)
+            while len(_EIGENVALUES) >= 8:
+                _EIGENVALUES.pop(next(iter(_EIGENVALUES)))
+            _EIGENVALUES[key] = vals
+        return vals.copy()
 
     def neighbours(self, i):
         """[(j, a_ij)] of the vehicles i listens to, by j."""

@@ -220,7 +220,7 @@ class FormationLoop:
         return t, X
 
 
-def _fresh_reference(reference):
+def fresh_reference(reference):
     """A fresh reference system (and its law, when given as one)."""
     if reference is None:
         return None, None
@@ -232,6 +232,30 @@ def _fresh_reference(reference):
     raise ValueError(f"build_formation_loop: reference must be a reference law (Circle, "
                      f"Waypoints, ...) or a system with an output port 'reference' of size "
                      f"{REFERENCE_SIGNAL_SIZE}, got {reference!r}")
+
+
+def vehicle_blocks(i, v, law, has_reference):
+    """Vehicle i's fresh (plant, extraction, tracker) from its :class:`FormationVehicle`
+    ``v`` (the law's g), checked: the pairings of representations, a heading that needs
+    a reference (``has_reference``)."""
+    tk_law, ex_law, rep = v.laws()
+    inertia = check_inertia(np.diag([1.2416] * 3) if v.inertia is None else v.inertia,
+                            f"vehicles[{i}].inertia")
+    plant = VehiclePlant(mass=v.mass, inertia=inertia, gravity=law.gravity,
+                         representation=rep, k_manifold=v.k_manifold)
+    tk = AttitudeTracker(tk_law, inertia)
+    ex = AttitudeExtractor(ex_law)
+    if ex.representation != tk.representation:
+        raise ValueError(
+            f"build_formation_loop: vehicle {i}'s extraction gives a {ex.representation} "
+            f"reference but its tracker works on {tk.representation}s")
+    if tk.representation == "quaternion" and rep != "quaternion":
+        raise ValueError(f"build_formation_loop: vehicle {i}'s quaternion tracker needs a "
+                         f"quaternion plant (representation: quaternion), got {rep}")
+    if ex.yaw_input and not has_reference:
+        raise ValueError(f"build_formation_loop: vehicle {i}'s heading (YawReference) "
+                         "takes the yaw from a reference; give reference=...")
+    return plant, ex, tk
 
 
 def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, log=True,
@@ -273,7 +297,7 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
     if len(specs) != n:
         raise ValueError(f"build_formation_loop: the graph has {n} vehicles, got "
                          f"{len(specs)} vehicle specifications")
-    ref_sys, ref_law = _fresh_reference(reference)
+    ref_sys, ref_law = fresh_reference(reference)
     if ref_law is not None and hasattr(ref_law, "peak_acceleration"):
         law.check_reference(np.asarray(ref_law.check().peak_acceleration().abs, dtype=float))
     if link_delay is not None:
@@ -285,23 +309,7 @@ def build_formation_loop(vehicles, graph, law, *, reference=None, builder=None, 
     plants, extractions, trackers = [], [], []
     for i, v in enumerate(specs):
         shown.step(i + 1, "(blocks)")
-        tk_law, ex_law, rep = v.laws()
-        inertia = check_inertia(np.diag([1.2416] * 3) if v.inertia is None else v.inertia,
-                                f"vehicles[{i}].inertia")
-        plant = VehiclePlant(mass=v.mass, inertia=inertia, gravity=law.gravity,
-                             representation=rep, k_manifold=v.k_manifold)
-        tk = AttitudeTracker(tk_law, inertia)
-        ex = AttitudeExtractor(ex_law)
-        if ex.representation != tk.representation:
-            raise ValueError(
-                f"build_formation_loop: vehicle {i}'s extraction gives a {ex.representation} "
-                f"reference but its tracker works on {tk.representation}s")
-        if tk.representation == "quaternion" and rep != "quaternion":
-            raise ValueError(f"build_formation_loop: vehicle {i}'s quaternion tracker needs a "
-                             f"quaternion plant (representation: quaternion), got {rep}")
-        if ex.yaw_input and ref_sys is None:
-            raise ValueError(f"build_formation_loop: vehicle {i}'s heading (YawReference) "
-                             "takes the yaw from a reference; give reference=...")
+        plant, ex, tk = vehicle_blocks(i, v, law, ref_sys is not None)
         plants.append(plant)
         trackers.append(tk)
         extractions.append(ex)

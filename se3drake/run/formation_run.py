@@ -13,14 +13,13 @@ from se3drake.blocks.formation.law import min_separation
 from se3drake.blocks.sample_and_hold import SampleAndHold
 from se3drake.core.limits import check_duration
 from se3drake.loops.formation_loop import FormationVehicle, build_formation_loop
-from se3drake.run.compiled import compile_loop
+from se3drake.run.compiled_formation import compile_formation
 from se3drake.run.compiled_build import CompileError
 from se3drake.run.simulate import check_backend
 from se3drake.run.summary import ABSENT_MEANINGS, NO_SAMPLE, run_keys
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios.formation import (
     FormationScenario,
-    formation_key,
     initial_states,
     reference_position,
     validate_formation,
@@ -80,29 +79,35 @@ def make_builder(sc, graph, law, log=True, link_delay="scenario", log_period=Non
 
 class FormationRunner:
     """A formation's loop ready to simulate with either backend: ``diagram``, ``loop``
-    (the handle: loggers), :meth:`initialize` and :meth:`positions`."""
+    (the handle: loggers), :meth:`initialize` and :meth:`positions`.
+
+    The compiled backend is :func:`~se3drake.run.compiled_formation.compile_formation`
+    (one program per distinct member; ``compiled`` is its CompiledFormation, whose
+    ``reference`` holds the members' blocks for parameters)."""
 
     def __init__(self, sc, graph, law, backend=None, log=True, link_delay="scenario",
                  stream=None, progress=None):
         stream = sys.stderr if stream is None else stream
         self.scenario, self.graph, self.law = sc, graph, law
         self.backend = check_backend(backend or sc.simulation.backend)
-        # progress: the build's and the compilation's lines (after ~2 s by default)
-        make = make_builder(sc, graph, law, log=log, link_delay=link_delay,
-                            progress=progress, stream=stream)
+        hold = link_hold(sc) if link_delay == "scenario" else link_delay
         self.compiled = None
         if self.backend == "compiled":
-            hold = link_hold(sc) if link_delay == "scenario" else link_delay
-            key = formation_key(sc) + f"\nlog: {log}\nheld: {hold is not None}\n"
             try:
-                self.compiled = compile_loop(make, key=key, progress=progress)
+                self.compiled = compile_formation(
+                    formation_vehicles(sc), graph, law, reference=sc.reference,
+                    link_delay=hold, log=log, log_period=float(sc.simulation.log_period),
+                    progress=progress)
             except CompileError as e:
                 stream.write(f"se3drake: {e}; running the diagram backend instead\n")
                 self.backend = "diagram"
         if self.compiled is not None:
-            self.loop, self.diagram = self.compiled.handle, self.compiled.diagram
+            self.loop, self.diagram = self.compiled, self.compiled.diagram
             self.plants = self.compiled.reference.plants
         else:
+            # progress: the build's lines (after ~2 s by default)
+            make = make_builder(sc, graph, law, log=log, link_delay=hold, progress=progress,
+                                stream=stream)
             self.loop = make()
             self.diagram = self.loop.diagram
             self.plants = self.loop.plants
@@ -110,22 +115,36 @@ class FormationRunner:
 
     def initialize(self, ctx, states):
         """Write the vehicles' states (and the link holds) into a root context."""
-        if self.compiled is not None:
-            cl = self.compiled
-            rctx = cl.reference_diagram.CreateDefaultContext()
-            native = cl.reference.set_initial_states(rctx, states)
-            cl.set_state_from(rctx, ctx)
-            return native
         return self.loop.set_initial_states(ctx, states)
 
     def plant_state(self, i, ctx):
         if self.compiled is not None:
-            return self.compiled.state_of(f"vehicle_{i}/plant", ctx)
+            return self.compiled.plant_state(i, ctx)
         return self.plants[i].GetMyContextFromRoot(ctx).get_continuous_state_vector() \
             .CopyToVector()
 
+    def plant_states(self, ctx):
+        """Every vehicle's native state."""
+        if self.compiled is not None:
+            return self.compiled.plant_states(ctx)
+        return [self.plant_state(i, ctx) for i in range(self.n)]
+
     def positions(self, ctx):
+        if self.compiled is not None:
+            return self.compiled.positions(ctx)
         return np.array([self.plant_state(i, ctx)[0:3] for i in range(self.n)])
+
+    def logs(self, ctx):
+        """(t (K,), per vehicle (K, native) states, per vehicle (K, 4) controls)."""
+        if self.compiled is not None:
+            return self.compiled.logs(ctx)
+        loop = self.loop
+        logs = [lg.FindLog(ctx) for lg in loop.loggers]
+        ulogs = [lg.FindLog(ctx) for lg in loop.control_loggers]
+        K = min([lg.num_samples() for lg in logs] + [lg.num_samples() for lg in ulogs])
+        t = logs[0].sample_times()[:K].copy()
+        return (t, [lg.data()[:, :K].T.copy() for lg in logs],
+                [lg.data()[:, :K].T.copy() for lg in ulogs])
 
 
 def configure(simulator, sim):
@@ -210,13 +229,13 @@ def run_formation(sc: FormationScenario, duration=None, backend=None, *, partial
         return why.replace("position error", "formation error")
 
     def states(c):
-        return np.concatenate([runner.plant_state(i, c) for i in range(runner.n)])
+        return np.concatenate(runner.plant_states(c))
     failure = advance(simulator, T, watch, states, reword=reword)
     status, reason, budget = conclude(failure, watch, partial, reword=reword)
     res = collect(sc, graph, law, runner, ctx, watch.wall,
                   simulator.get_integrator().get_num_steps_taken(), T) if log else \
         FormationRunResult(sc, graph, law, np.array([ctx.get_time()]),
-                           [runner.plant_state(i, ctx)[None] for i in range(runner.n)],
+                           [s[None] for s in runner.plant_states(ctx)],
                            runner.positions(ctx)[None], None, None, None, None, watch.wall,
                            simulator.get_integrator().get_num_steps_taken(),
                            requested_duration=T, backend=runner.backend)
@@ -226,15 +245,10 @@ def run_formation(sc: FormationScenario, duration=None, backend=None, *, partial
 
 def collect(sc, graph, law, runner, ctx, wall, steps, T):
     """The run's logs as a :class:`FormationRunResult`."""
-    loop = runner.loop
-    logs = [lg.FindLog(ctx) for lg in loop.loggers]
-    ulogs = [lg.FindLog(ctx) for lg in loop.control_loggers]
-    K = min([lg.num_samples() for lg in logs] + [lg.num_samples() for lg in ulogs])
-    t = logs[0].sample_times()[:K].copy()
-    states, X, V, R, W, U = [], [], [], [], [], []
+    t, states, controls = runner.logs(ctx)
+    X, V, R, W = [], [], [], []
     for i, plant in enumerate(runner.plants):
-        S = logs[i].data()[:, :K].T.copy()
-        states.append(S)
+        S = states[i]
         X.append(S[:, 0:3])
         V.append(S[:, 3:6])
         W.append(S[:, -3:])
@@ -244,10 +258,10 @@ def collect(sc, graph, law, runner, ctx, wall, steps, T):
             else:
                 Ri = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)
         R.append(Ri)
-        U.append(ulogs[i].data()[:, :K].T.copy())
     st = lambda A: np.stack(A, axis=1)  # noqa: E731
-    return FormationRunResult(sc, graph, law, t, states, st(X), st(V), st(R), st(W), st(U),
-                              wall, steps, requested_duration=T, backend=runner.backend)
+    return FormationRunResult(sc, graph, law, t, states, st(X), st(V), st(R), st(W),
+                              st(controls), wall, steps, requested_duration=T,
+                              backend=runner.backend)
 
 
 # -- outputs ------------------------------------------------------------------------------

@@ -491,18 +491,28 @@ def formation_error(x, graph, offsets, reference_point=None):
 
 def min_separation(xs):
     """Smallest distance between two vehicles over a run: ``xs`` (K, N, 3) or (N, 3).
-    Returns (distance, sample index, (i, j))."""
+    Returns (distance, sample index, (i, j)): the first pair (i < j, in order) at the
+    smallest distance, at the first sample it is reached.  Every pair's distances are
+    computed at once, a block of pairs at a time (1000 vehicles are half a million
+    pairs)."""
     X = np.asarray(xs, dtype=float)
     if X.ndim == 2:
         X = X[None]
     n = X.shape[1]
     if n < 2:
         return float("inf"), 0, (0, 0)
+    I, J = np.triu_indices(n, 1)                  # (0, 1), (0, 2), ..., (1, 2), ...
     best = (float("inf"), 0, (0, 0))
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = np.linalg.norm(X[:, i] - X[:, j], axis=1)
-            k = int(np.argmin(d))
-            if d[k] < best[0]:
-                best = (float(d[k]), k, (i, j))
+    step = max(1, 1_000_000 // max(1, X.shape[0]))
+    C = [np.ascontiguousarray(X[:, :, a]) for a in range(3)]
+    for lo in range(0, len(I), step):
+        i, j = I[lo:lo + step], J[lo:lo + step]
+        d = [c[:, i] - c[:, j] for c in C]
+        D = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])  # (K, pairs): as np.linalg.norm
+        k = np.argmin(D, axis=0)
+        m = D[k, np.arange(len(i))]
+        m = np.where(np.isnan(m), np.inf, m)
+        p = int(np.argmin(m))
+        if m[p] < best[0]:
+            best = (float(m[p]), int(k[p]), (int(i[p]), int(j[p])))
     return best

@@ -66,12 +66,20 @@ def _commit(out, files, summary, absent):
     out.commit(summary_name="summary.json")
 
 
+#: above this many vehicles the formation figure draws every path as one collection
+#: and names no vehicle in a legend (a legend of 1000 entries took 40 s and left no room
+#: for the axes).
+PLOT_NAMED_VEHICLES = 10
+
+
 def plot_formation_run(out_dir, res: FormationRunResult, name="formation.png"):
     """Every path in three views (top x1-x2, side x1-x3, front x2-x3; x3 down drawn up)
     with the places in the formation at the end, and the formation error (log scale)."""
+    from matplotlib.collections import LineCollection  # deferred: matplotlib, only to draw
     fig = new_figure((9.0, 7.0), 110)
     X = res.x
     n = X.shape[1]
+    named = n <= PLOT_NAMED_VEHICLES
     ref_end = reference_position(res.scenario, res.t[-1])
     places = res.law.offset_array + ref_end
     colors = [f"C{i % 10}" for i in range(n)]
@@ -81,28 +89,45 @@ def plot_formation_run(out_dir, res: FormationRunResult, name="formation.png"):
     for k, (a, b, la, lb, title) in enumerate(views):
         ax = fig.add_subplot(2, 2, k + 1)
         sb = -1.0 if b == 2 else 1.0
-        for i in range(n):
-            ax.plot(X[:, i, a], sb * X[:, i, b], color=colors[i], lw=1.0, label=f"vehicle {i}")
-            ax.plot(X[0, i, a], sb * X[0, i, b], "o", color=colors[i], ms=4)
-            ax.plot(places[i, a], sb * places[i, b], "x", color="k", ms=6)
+        if named:
+            for i in range(n):
+                ax.plot(X[:, i, a], sb * X[:, i, b], color=colors[i], lw=1.0,
+                        label=f"vehicle {i}")
+                ax.plot(X[0, i, a], sb * X[0, i, b], "o", color=colors[i], ms=4)
+                ax.plot(places[i, a], sb * places[i, b], "x", color="k", ms=6)
+        else:
+            paths = np.stack([X[:, :, a], sb * X[:, :, b]], axis=2).transpose(1, 0, 2)
+            ax.add_collection(LineCollection(paths, colors=colors, linewidths=0.6))
+            ax.scatter(X[0, :, a], sb * X[0, :, b], s=4, c=colors, marker="o")
+            ax.scatter(places[:, a], sb * places[:, b], s=6, c="k", marker="x",
+                       linewidths=0.6)
+            ax.autoscale_view()
         ax.set_xlabel(la)
         ax.set_ylabel(lb)
         ax.set_title(title, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
-        if k == 0:
+        if k == 0 and named:
             ax.legend(fontsize=7, loc="best")
     ax = fig.add_subplot(2, 2, 4)
     E = res.formation_errors
-    for i in range(n):
-        ax.semilogy(res.t, np.maximum(E[:, i], 1e-12), color=colors[i], lw=0.8, alpha=0.7)
+    if named:
+        for i in range(n):
+            ax.semilogy(res.t, np.maximum(E[:, i], 1e-12), color=colors[i], lw=0.8,
+                        alpha=0.7)
+    else:
+        ax.set_yscale("log")
+        lines = np.stack([np.broadcast_to(res.t[:, None], E.shape),
+                          np.maximum(E, 1e-12)], axis=2).transpose(1, 0, 2)
+        ax.add_collection(LineCollection(lines, colors=colors, linewidths=0.5, alpha=0.5))
+        ax.autoscale_view()
     ax.semilogy(res.t, np.maximum(E.max(axis=1), 1e-12), color="k", lw=1.4,
                 label="max over vehicles")
     ax.axhline(float(res.scenario.simulation.target_tolerance or CONVERGED_M), color="0.5",
                ls="--", lw=0.8, label="tolerance")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("distance to place (m)")
-    ax.set_title("formation error", fontsize=9)
+    ax.set_title("formation error" + ("" if named else f" ({n} vehicles)"), fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.suptitle(f"{res.scenario.name}: o start, x place at the end")

@@ -37,7 +37,11 @@ receives.  :meth:`FormationLoop.set_initial_states` fills each hold with its sou
 initial (x, v) (the link has been carrying it since before t = 0).
 
 Every block is created afresh by each call (a System joins one diagram), so
-``compile_loop(lambda b: build_formation_loop(vehicles, graph, law, builder=b))`` works:
+``compile_loop(lambda b: build_formation_loop(vehicles, graph, law, builder=b))`` works
+(one program for the whole team: fine for a few vehicles; the scenarios' compiled
+backend compiles one program per distinct member instead,
+:mod:`se3drake.run.compiled_formation`, whose members are
+:func:`se3drake.loops.formation_members.add_member`'s):
 ``vehicles`` are specifications (:class:`FormationVehicle`, or a VehiclePlant whose
 parameters are copied, or a tuple (plant, extraction, tracker) with laws), and the
 reference a law (``Circle(...)``, ``Waypoints(...)``: wrapped in a fresh

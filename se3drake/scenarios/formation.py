@@ -44,8 +44,8 @@ quaternion plants), the graph (indices, weights, reachability from the pinned se
 law's conditions (Section 5.1, Theorem 4.3.1 (i) with the reference's peak acceleration,
 Ren's condition per eigenvalue of L + B), the link delay and the run settings.
 
-:func:`run_formation` runs the compiled loop (:func:`se3drake.run.compiled.compile_loop`, key:
-the scenario without its initial states, name and run settings) under a
+:func:`run_formation` runs the compiled loop (one program per distinct member,
+:func:`se3drake.run.compiled_formation.compile_formation`) under a
 :class:`~se3drake.run.watch.RunWatch` whose divergence measure is the formation error.
 :func:`write_formation_outputs` writes ``trajectory.csv`` (t, then per vehicle
 ``v{i}_x1..3, v{i}_v1..3, v{i}_R11..R33, v{i}_w1..3, v{i}_u1..u4``), ``summary.json``,

@@ -9,7 +9,9 @@ node identity is exposed (``hash`` and ``to_string`` walk the tree too).  A
 operations keyed by ``(op, child ids)``: structurally equal sub-expressions become
 one operation (common-subexpression elimination), whatever tree they came from.
 
-A program has numbered inputs ``z[0..n)`` and yields, for a list of output nodes
+A program has numbered inputs ``z[0..n)`` and numbered *parameters* (the numbers of
+the blocks that a run sets, not each call: mass, inertia, gains, ...), which the
+emitted function reads after the inputs, from ``z[n + k]``; it yields, for a list of output nodes
 and *guards*, one straight-line function.  A guard is ``(node, minimum)``: the
 function fails with code ``k + 1`` when guard ``k``'s value is not ``>= minimum``
 (NaN fails), before anything else is written; it fails with ``-1`` when an output
@@ -91,6 +93,10 @@ _BINARY_PY = {"gt": ">", "ge": ">=", "lt": "<", "le": "<=", "eq": "==", "ne": "!
               "and": "and", "or": "or"}
 
 
+#: the heads of a program's leaves (no operation): inputs, parameters, constants.
+_LEAVES = ("in", "par", "const")
+
+
 class ProgramError(ValueError):
     """An expression the generator cannot translate (an unsupported function, or a
     variable that is neither an input nor bound)."""
@@ -100,8 +106,9 @@ class Program:
     """A hash-consed table of operations over inputs ``z[0..num_inputs)``.
 
     Nodes are tuples ``(op, a, b, ...)`` whose arguments are earlier node ids, or
-    ``("in", k)`` / ``("const", hex)``; a node's id is its index in :attr:`nodes`,
-    so the table is in topological order.
+    ``("in", k)`` / ``("par", k)`` / ``("const", hex)``; a node's id is its index in
+    :attr:`nodes`, so the table is in topological order.  Parameter ``k`` is read
+    from ``z[num_inputs + k]`` (slots after every input, whenever it was added).
 
     Args:
         variables: the symbolic Variables standing for ``z[0], z[1], ...``.
@@ -115,6 +122,7 @@ class Program:
         self._intern = {}
         self._var = {}
         self.num_inputs = 0
+        self.num_parameters = 0
         self._resolve = resolve
         self._seen = {}          # (head, argument kinds) -> [(Expression, node id)]
         self._zero = set()       # the nodes with a constant 0.0 or -0.0 in their cone
@@ -130,7 +138,7 @@ class Program:
             self._intern[key] = n
             head = key[0]
             if (key[1] in _ZEROS if head == "const" else
-                    head != "in" and any(c in self._zero for c in key[1:])):
+                    head not in _LEAVES and any(c in self._zero for c in key[1:])):
                 self._zero.add(n)
         return n
 
@@ -138,6 +146,14 @@ class Program:
         """A new input slot z[k] for ``variable``; returns its node id."""
         n = self._node(("in", self.num_inputs))
         self.num_inputs += 1
+        self._var[variable.get_id()] = n
+        return n
+
+    def add_parameter(self, variable):
+        """A new parameter slot (``z[num_inputs + k]``) for ``variable``; returns its
+        node id."""
+        n = self._node(("par", self.num_parameters))
+        self.num_parameters += 1
         self._var[variable.get_id()] = n
         return n
 
@@ -243,7 +259,7 @@ class Program:
                 continue
             seen.add(n)
             node = self.nodes[n]
-            if node[0] not in ("in", "const"):
+            if node[0] not in _LEAVES:
                 stack.extend(node[1:])
         return sorted(seen)
 
@@ -253,7 +269,7 @@ class Program:
 
     def num_operations(self, roots=None):
         ids = range(len(self.nodes)) if roots is None else self.cone(roots)
-        return sum(1 for n in ids if self.nodes[n][0] not in ("in", "const"))
+        return sum(1 for n in ids if self.nodes[n][0] not in _LEAVES)
 
 
 # -- emission -------------------------------------------------------------------------
@@ -350,11 +366,14 @@ def _statements(program, outputs, guards, lang):
     """The body of one generated function: the guards' cone, the guard checks, the
     rest of the outputs' cone, the output writes."""
     nodes, syn = program.nodes, _LINES[lang]
+    first_parameter = program.num_inputs
 
     def name(i):
         node = nodes[i]
         if node[0] == "in":
             return f"z[{node[1]}]"
+        if node[0] == "par":
+            return f"z[{first_parameter + node[1]}]"
         if node[0] == "const":
             return syn["const"](node[1])
         return f"t{i}"
@@ -363,7 +382,7 @@ def _statements(program, outputs, guards, lang):
     body = []
     for seq, check in ((gcone, True), (rest, False)):
         body += [syn["assign"].format(i=i, e=_expr(nodes[i], name, nodes, lang))
-                 for i in seq if nodes[i][0] not in ("in", "const")]
+                 for i in seq if nodes[i][0] not in _LEAVES]
         if check:
             for k, (gnode, minimum) in enumerate(guards):
                 v, m = name(gnode), syn["const"](float(minimum).hex())

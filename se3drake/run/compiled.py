@@ -30,12 +30,28 @@ plant's and the filter's (Newton's polar iteration in C, equal to the SVD to
 round-off).  A failed guard raises the same :class:`SingularConfigurationError`
 (the block, the condition, the time and the state); a non-finite derivative too.
 
+Run-time parameters: the numbers a study varies (mass, inertia, gains, wind, drag
+coefficients, a sensor bias) are not constants of the generated code but *parameters*,
+read from ``z`` after the inputs (:mod:`se3drake.run.compiled_params`; the blocks
+declare them, :mod:`se3drake.core.parameters`).  The compiled block takes their values
+from the reference blocks when the loop is built; :meth:`CompiledLoop.set_parameters`
+changes them.  So the code depends on the loop's *structure* only, and one trace and
+one library serve every value of those numbers.
+
 Cache: the generated code is keyed by its SHA-256 and the shared library is kept in
-``$SE3DRAKE_CACHE_DIR`` (default ``~/.cache/se3drake``); a trace is also kept,
-keyed by the caller's description of the loop (for a scenario: its YAML without the
-initial condition and run settings) and a digest of the package's source, so a
-second run of the same scenario neither traces nor compiles.  Files are written to
-a temporary name and renamed into place (concurrent workers are safe).
+``$SE3DRAKE_CACHE_DIR`` (default ``~/.cache/se3drake``); a trace is also kept (on disk,
+and in memory for the process), keyed by the caller's description of the loop's
+structure (for a scenario: its YAML without the initial condition, the run settings
+and the values of the run-time parameters, :func:`se3drake.run.simulate.scenario_key`),
+the parameter layout of the blocks built (names, shapes, and which entries are
+constants: 0, 1 or not finite) and a digest of the package's source, so a second run
+of the same scenario, or of one that differs only in those values, neither traces nor
+compiles.  A loop built from a cached trace is checked against its plain Diagram (the
+derivatives and the compiled outputs at a perturbed state, at two times): if a number
+the key left out was not a parameter after all, the loop is traced again (the key
+is the caller's promise; the check keeps a broken promise from giving wrong numbers).
+Files are written to a temporary name and renamed into place (concurrent workers are
+safe).
 
 The compiled block is float-only by nature (it is machine code); ``Linearize`` and
 every analysis keep using the scalar-generic Diagram.
@@ -48,7 +64,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
@@ -62,7 +78,14 @@ from se3drake.run.compiled_build import (
     cache_dir,
     source_digest,
 )
-from se3drake.run.compiled_trace import block_label, trace
+from se3drake.run.compiled_params import (
+    ParameterError,
+    named_parameters,
+    parameter_layout,
+    parameter_vector,
+    set_named,
+)
+from se3drake.run.compiled_trace import block_label, kept_block, trace
 
 
 # -- the compiled block ---------------------------------------------------------------
@@ -82,12 +105,19 @@ class CompiledLoopSystem(LeafSystem):
         - <block>.<port> (one per signal from a block that is not compiled)
         output_ports:
         - <block>.<port> (one per compiled signal the rest of the diagram reads)
+
+    ``parameters``: the values of the run-time parameters
+    (:func:`~se3drake.run.compiled_params.parameter_vector`), held by the system, not by
+    a context (every context of the diagram computes with them).
     """
 
-    def __init__(self, plan, functions: _Functions):
+    def __init__(self, plan, functions: _Functions, parameters=None):
         LeafSystem.__init__(self)
         self.plan = plan
         self.functions = functions
+        self._p0 = plan["num_inputs"]
+        self.set_parameter_vector(np.zeros(plan.get("num_parameters", 0))
+                                  if parameters is None else parameters)
         n = plan["num_states"]
         self._n = n
         xc = self.DeclareContinuousState(n)
@@ -115,6 +145,18 @@ class CompiledLoopSystem(LeafSystem):
                                          prerequisites_of_calc=prereq)
         if plan["projections"]:
             self.DeclarePerStepUnrestrictedUpdateEvent(self._project)
+
+    def set_parameter_vector(self, values):
+        """Set the run-time parameters (``z`` after the inputs) the functions read."""
+        values = np.asarray(values, dtype=float).reshape(-1)
+        if values.size != self.plan.get("num_parameters", 0):
+            raise ParameterError(f"compiled loop: {self.plan.get('num_parameters', 0)} "
+                                 f"parameter values expected, got {values.size}")
+        self.functions.z[self._p0:] = values
+
+    def parameter_vector(self) -> np.ndarray:
+        """The run-time parameters' values now (a copy)."""
+        return self.functions.z[self._p0:].copy()
 
     def _port_slots(self, indices):
         return [(self._inputs[i], self.plan["inputs"][i]["slot"],
@@ -266,6 +308,38 @@ class CompiledLoop:
         x = self.system.GetMyContextFromRoot(root_context).get_continuous_state_vector()
         return x.CopyToVector()[idx]
 
+    def parameters(self) -> Dict[str, np.ndarray]:
+        """The run-time parameters the compiled code computes with now, by
+        ``block.name`` (``plant.mass``, ``tracker.stabilizer.KR``, ...; floats of each
+        parameter's shape, its constant entries included)."""
+        return named_parameters(self.plan, self.system.parameter_vector())
+
+    def set_parameters(self, source):
+        """Compute with other values of the run-time parameters, with no new trace or
+        compilation.
+
+        ``source``: a Diagram (or a DiagramBuilder's systems) of the same structure,
+        float, built for the new values (a study's next sample: every value, derived
+        ones such as J^-1 included, as the blocks compute them), or a mapping
+        ``{"plant.mass": 2.2, ...}`` of raw values (derived parameters are not
+        recomputed: give ``plant.inertia_inv`` with ``plant.inertia``).  Only the
+        compiled code changes: :attr:`reference` and the handle's compiled blocks keep
+        the values they were built with.
+
+        Raises:
+            ParameterError: an unknown name, another shape, or another structure (an
+                entry the code holds as a constant, 0, 1 or not finite, would change).
+        """
+        if isinstance(source, Mapping):
+            p = set_named(self.plan, self.system.parameter_vector(), source)
+        else:
+            systems = list(source.GetSystems() if hasattr(source, "GetSystems") else source)
+            if [type(s).__name__ for s in systems] != self.plan["system_types"]:
+                raise ParameterError("compiled loop: set_parameters takes a loop of the same "
+                                     "blocks, in the same order")
+            p = parameter_vector(self.plan, systems)
+        self.system.set_parameter_vector(p)
+
     def output_port(self, block_name: str, port_name: str):
         """The compiled block's output port carrying ``block_name``'s ``port_name``."""
         return self.system.GetOutputPort(f"{block_name}.{port_name}")
@@ -291,33 +365,56 @@ class CompiledLoop:
                 b.SetDiscreteState(g, a.get_discrete_state(g).CopyToVector())
 
 
-def _load_or_trace(make, key, expose, prefer_c, progress=None):
-    """(plan, functions, reference handle, reference diagram, timings)."""
+#: traces of this process by key (plan, C source, Python source): a study's next
+#: sample of the same structure reads no file.
+_TRACES: Dict[Tuple[str, str], Tuple[dict, str, str]] = {}
+
+
+_MAX_TRACES = 16
+
+
+def _reference(make):
+    """(handle, diagram, parameter layout) of the plain loop ``make`` builds."""
     b = DiagramBuilder()
     ref = make(b)
-    ref_diagram = b.Build()
+    diagram = b.Build()
+    systems = list(diagram.GetSystems())
+    return ref, diagram, parameter_layout(systems, [kept_block(s) for s in systems])
+
+
+def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, retrace=False):
+    """(plan, functions, timings) of the reference diagram: its trace from the caches
+    (in memory, then on disk) when ``key`` is given and ``retrace`` is not, else traced
+    (and stored)."""
     timings = {"cached": False, "trace_s": 0.0, "compile_s": 0.0}
-    entry = None
+    entry = kh = data = None
     if key is not None:
-        kh = hashlib.sha256(json.dumps([key, list(map(list, expose)), source_digest()])
-                            .encode()).hexdigest()[:24]
+        kh = hashlib.sha256(json.dumps([key, list(map(list, expose)), source_digest(),
+                                        layout]).encode()).hexdigest()[:24]
         entry = cache_dir() / f"trace_{kh}.json"
-        if entry.exists():
+        memo = (str(cache_dir()), kh)
+        data = None if retrace else _TRACES.get(memo)
+        if data is None and not retrace and entry.exists():
             try:
-                data = json.loads(entry.read_text())
-                plan, c_source, py_source = data["plan"], data["c"], data["python"]
-                if plan.get("format") != FORMAT_VERSION:
+                d = json.loads(entry.read_text())
+                data = d["plan"], d["c"], d["python"]
+                if data[0].get("format") != FORMAT_VERSION:
                     raise ValueError("old format")
-                timings["cached"] = True
             except (ValueError, KeyError, OSError):
                 entry.unlink(missing_ok=True)
-                timings["cached"] = False
-    if not timings["cached"]:
-        plan, c_source, py_source = trace(ref_diagram, expose, progress=progress)
-        timings["trace_s"] = plan["trace_s"]
+                data = None
+        timings["cached"] = data is not None
+    if data is None:
+        data = trace(ref_diagram, expose, progress=progress, layout=layout)
+        timings["trace_s"] = data[0]["trace_s"]
         if entry is not None:
-            _atomic_write(entry, json.dumps({"plan": plan, "c": c_source,
-                                             "python": py_source}).encode())
+            _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
+                                             "python": data[2]}).encode())
+    if kh is not None:
+        if len(_TRACES) >= _MAX_TRACES and memo not in _TRACES:
+            _TRACES.pop(next(iter(_TRACES)))
+        _TRACES[memo] = data
+    plan, c_source, py_source = data
     names = [s.get_name() for s in ref_diagram.GetSystems()]
     types = [type(s).__name__ for s in ref_diagram.GetSystems()]
     if types != plan["system_types"] or len(names) != len(plan["system_names"]):
@@ -326,7 +423,7 @@ def _load_or_trace(make, key, expose, prefer_c, progress=None):
     t0 = time.perf_counter()
     fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c, progress=progress)
     timings["compile_s"] = time.perf_counter() - t0
-    return plan, fns, ref, ref_diagram, timings
+    return plan, fns, timings
 
 
 def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = None,
@@ -340,9 +437,13 @@ def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = 
     position loop: a :class:`~se3drake.loops.position_loop.PositionLoop`).
 
     Args:
-        key: a text that determines the generated code (for a scenario, its YAML
-            without the initial condition and run settings); with a key, the trace
-            is cached on disk as well as the library.
+        key: a text that determines the loop's structure: everything of the generated
+            code but the values of the blocks' run-time parameters (for a scenario,
+            :func:`se3drake.run.simulate.scenario_key`); with a key, the trace is cached
+            (on disk and for the process) as well as the library, and shared by every
+            loop of that key and parameter layout (module doc; a loop built from a
+            cached trace is checked against its Diagram and traced again if it
+            differs: ``timings["retraced"]``).
         expose: extra (block, output port) signals of compiled blocks to give as
             outputs of the compiled block.
         prefer_c: False forces the generated Python.
@@ -351,8 +452,21 @@ def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = 
     Raises:
         CompileError: a block cannot be compiled (the message names it).
     """
-    plan, fns, ref, ref_diagram, timings = _load_or_trace(make, key, expose, prefer_c,
-                                                          progress)
+    ref, ref_diagram, layout = _reference(make)
+    plan, fns, timings = _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress)
+    loop = _assemble(make, plan, fns, ref, ref_diagram, timings)
+    if timings["cached"] and not agrees_with_reference(loop):
+        # The key left out a number that is not a run-time parameter: trace this loop.
+        plan, fns, timings = _load_or_trace(ref_diagram, layout, key, expose, prefer_c,
+                                            progress, retrace=True)
+        loop = _assemble(make, plan, fns, ref, ref_diagram, timings)
+        loop.timings["retraced"] = True
+    return loop
+
+
+def _assemble(make, plan, fns, ref, ref_diagram, timings) -> CompiledLoop:
+    """The second build of the loop, its compiled blocks replaced by the compiled block
+    (with the reference blocks' parameter values)."""
     b = DiagramBuilder()
     handle = make(b)
     new_systems = list(b.GetSystems())
@@ -369,7 +483,8 @@ def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = 
     for k, keep in enumerate(plan["kept"]):
         if not keep:
             b.RemoveSystem(new_systems[k])
-    system = b.AddSystem(CompiledLoopSystem(plan, fns))
+    system = b.AddSystem(CompiledLoopSystem(
+        plan, fns, parameter_vector(plan, list(ref_diagram.GetSystems()))))
     system.set_name("compiled_loop")
     for i, p in enumerate(plan["inputs"]):
         k, port = p["source"]
@@ -381,3 +496,47 @@ def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = 
     diagram.set_name("compiled_position_loop")
     return CompiledLoop(diagram, system, handle, ref, ref_diagram, plan, fns.kind, timings,
                         kept_names)
+
+
+#: the times at which :func:`agrees_with_reference` compares a loop with its Diagram.
+PROBE_TIMES = (0.25, 250.0)
+
+
+def agrees_with_reference(loop: CompiledLoop, tol: float = 1e-9) -> bool:
+    """Whether the compiled loop computes what its plain Diagram does: the time
+    derivatives and every compiled output, at the default state perturbed (a fixed
+    draw, 5 % of each entry's size plus 0.05; the kept blocks' discrete states, such as
+    noise samples, copied) and at :data:`PROBE_TIMES`, to ``tol``
+    (relative to the larger of 1 and the values; NaN only where both are NaN).  False
+    also when either raises there."""
+    ref, new = loop.reference_diagram, loop.diagram
+    rc, nc = ref.CreateDefaultContext(), new.CreateDefaultContext()
+    x0 = rc.get_continuous_state_vector().CopyToVector()
+    x = x0 + 0.05 * (1.0 + np.abs(x0)) * np.random.default_rng(2026).uniform(-1, 1, x0.size)
+    ref_systems = list(ref.GetSystems())
+    sctx = loop.system.GetMyContextFromRoot(nc)
+    try:
+        with np.errstate(all="ignore"):
+            for t in PROBE_TIMES:
+                rc.SetTime(t)
+                rc.SetContinuousState(x)
+                nc.SetTime(t)
+                loop.set_state_from(rc, nc)     # and the kept blocks' (noise samples)
+                a = [ref.EvalTimeDerivatives(rc).CopyToVector()]
+                b = [new.EvalTimeDerivatives(nc).CopyToVector()]
+                for j, out in enumerate(loop.plan["outputs"]):
+                    ks, ps = out["block"]
+                    s = ref_systems[ks]
+                    a.append(np.asarray(s.get_output_port(ps).Eval(s.GetMyContextFromRoot(rc))))
+                    b.append(np.asarray(loop.system.get_output_port(j).Eval(sctx)))
+                for u, v in zip(a, b):
+                    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+                    if u.shape != v.shape or not np.array_equal(np.isnan(u), np.isnan(v)):
+                        return False
+                    ok = ~np.isnan(u)
+                    scale = np.maximum(1.0, np.maximum(np.abs(u[ok]), np.abs(v[ok])))
+                    if np.any(~(np.abs(u[ok] - v[ok]) <= tol * scale)):
+                        return False
+    except Exception:  # noqa: BLE001 - a probe that cannot run proves nothing
+        return False
+    return True

@@ -22,7 +22,7 @@ from se3drake.core.progress import PhaseProgress
 
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 
 
 class CompileError(RuntimeError):
@@ -139,7 +139,8 @@ class _Functions:
     def __init__(self, plan, c_source, py_source, prefer_c=True, progress=None):
         self.names = [f["name"] for f in plan["functions"]]
         self.size = {f["name"]: len(f["outputs"]) for f in plan["functions"]}
-        self.z = np.zeros(plan["num_inputs"])
+        # z = [t, x, kept blocks' inputs..., run-time parameters...]
+        self.z = np.zeros(plan["num_inputs"] + plan.get("num_parameters", 0))
         self.g = np.zeros(1)
         self.y = {n: np.zeros(max(1, s)) for n, s in self.size.items()}
         self.kind = "python"

@@ -4,6 +4,7 @@ on symbolic variables, its guards kept.
 
 from __future__ import annotations
 
+import copy
 import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -12,6 +13,7 @@ import pydrake.symbolic as sym
 
 from se3drake.run import codegen
 from se3drake.run.compiled_build import FORMAT_VERSION, CompileError
+from se3drake.run.compiled_params import parameter_layout, symbolic_values, use_symbolic
 from se3drake.core.progress import PhaseProgress
 from se3drake.core.scalar import symbolic_arithmetic
 
@@ -75,16 +77,21 @@ class _naming:
 
 
 
-def _kept(system) -> bool:
+def kept_block(system) -> bool:
     """Blocks that stay Drake systems: loggers and anything with discrete or abstract
     state (noise sources, holds, delays)."""
     return (type(system).__name__ == "VectorLogSink"
             or system.num_discrete_state_groups() > 0 or system.num_abstract_states() > 0)
 
 
-def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bool] = None
-          ) -> Tuple[dict, str, str]:
+def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bool] = None,
+          layout: Optional[List[dict]] = None) -> Tuple[dict, str, str]:
     """Trace a float Diagram: returns (plan, C source, Python source).
+
+    The blocks' run-time parameters (:mod:`se3drake.run.compiled_params`; ``layout``:
+    :func:`~se3drake.run.compiled_params.parameter_layout` of the diagram, found here
+    when not given) are read by the generated functions from ``z`` after the inputs:
+    the plan's ``parameters`` (each with its ``offset`` in that part of ``z``).
 
     ``expose``: extra (block name, output port name) signals to give as outputs of the
     compiled block (besides those the kept blocks read).  ``progress``: show the
@@ -94,10 +101,10 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bo
     "invalid value" of drake#17898 is no warning: with ``-W error`` it would be a
     CompileError and the run would fall back to the diagram)."""
     with symbolic_arithmetic():
-        return _trace(diagram, expose, progress)
+        return _trace(diagram, expose, progress, layout)
 
 
-def _trace(diagram, expose, progress):
+def _trace(diagram, expose, progress, layout):
     t0 = time.perf_counter()
     if diagram.num_input_ports() or diagram.num_output_ports():
         raise CompileError("compile_loop: the diagram has exported ports; the fast path "
@@ -110,7 +117,8 @@ def _trace(diagram, expose, progress):
     conn = {}
     for (sin, pin), (sout, pout) in diagram.connection_map().items():
         conn[(index[sin.get_name()], int(pin))] = (index[sout.get_name()], int(pout))
-    kept = [_kept(s) for s in systems]
+    kept = [kept_block(s) for s in systems]
+    layout = copy.deepcopy(parameter_layout(systems, kept) if layout is None else layout)
 
     # The diagram's continuous state, leaf by leaf (found, not assumed).
     ctx = diagram.CreateDefaultContext()
@@ -196,6 +204,11 @@ def _trace(diagram, expose, progress):
             raise CompileError(f"compile_loop: block {names[k]!r} ({type(s).__name__}) does "
                                f"not convert to Expression: {e}") from e
         c = ss.CreateDefaultContext()
+        try:
+            use_symbolic(ss, c, symbolic_values(prog, layout, k, names[k]))
+        except Exception as e:  # noqa: BLE001
+            raise CompileError(f"compile_loop: block {names[k]!r} ({type(s).__name__}) does "
+                               f"not take its run-time parameters symbolically: {e}") from e
         c.SetTime(sym.Expression(t_var))
         if k in state_index:
             c.SetContinuousState(np.array([sym.Expression(x_vars[i]) for i in state_index[k]],
@@ -277,8 +290,6 @@ def _trace(diagram, expose, progress):
             projections.append([where[0], kind])
 
     # One function per signal; each carries the guards of the blocks it evaluates.
-    nin = prog.num_inputs
-
     def function(name, roots):
         cone = set(prog.cone(roots))
         used = {k for k, nodes in owned.items() if nodes & cone}
@@ -321,7 +332,8 @@ def _trace(diagram, expose, progress):
     py_source = codegen.emit_python(prog, spec) + codegen.emit_python_projections(projections)
     shown.done("traced")
     plan = {
-        "format": FORMAT_VERSION, "num_states": n, "num_inputs": nin,
+        "format": FORMAT_VERSION, "num_states": n, "num_inputs": prog.num_inputs,
+        "num_parameters": prog.num_parameters, "parameters": layout,
         "state_names": state_names, "state_owner": state_owner, "system_names": names,
         "system_types": [type(s).__name__ for s in systems],
         "kept": kept, "state_index": {str(k): v for k, v in state_index.items()},

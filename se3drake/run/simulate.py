@@ -7,7 +7,6 @@ the numbers of ``summary.json``; ``write_outputs`` writes the CLI's files.
 
 from __future__ import annotations
 
-import copy
 import sys
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional
@@ -20,6 +19,7 @@ from se3drake.blocks.reference.trajectory import ReferenceTrajectory
 from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
 from se3drake.core.limits import check_duration
+from se3drake.core.parameters import without_runtime_values
 from se3drake.loops.position_loop import build_position_loop
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
@@ -62,9 +62,15 @@ def build(scenario: Scenario, log=True, builder=None):
 
 
 def scenario_key(scenario: Scenario, log=True) -> str:
-    """What determines a scenario's generated code: its YAML without the name, the
-    description, the initial condition and the run settings."""
-    s = copy.copy(scenario)
+    """What determines the structure of a scenario's generated code: its YAML without
+    the name, the description, the initial condition, the run settings and the values
+    of the run-time parameters (the fields each dataclass lists in ``RUNTIME_FIELDS``,
+    written as zeros: mass, inertia, gravity, the target, the stages' gains, the wind's
+    velocity, the rotor drag, the gyro bias; :mod:`se3drake.core.parameters`).  Two
+    scenarios that differ only in those share one trace and one library
+    (:func:`se3drake.run.compiled.compile_loop` adds the blocks' parameter layout to
+    the key: which entries are 0 or 1 is structure)."""
+    s = without_runtime_values(scenario)
     s.name, s.description = "", ""
     s.initial, s.simulation = InitialCondition(), Simulation()
     return dump_scenario(s) + f"\nlog: {log if log == 'state' else bool(log)}\n"

@@ -29,6 +29,10 @@ class Vehicle:
     #: rotation_matrix | quaternion | euler
     representation: str = "rotation_matrix"
 
+    #: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`): the
+    #: blocks built from them read them from the generated code's inputs.
+    RUNTIME_FIELDS = ("mass", "inertia", "gravity")
+
 
 @dataclass
 class Simulation:

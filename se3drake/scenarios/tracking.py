@@ -112,6 +112,9 @@ class ControllerModel:
     inertia: Optional[list[list[float]]] = None
     gravity: Optional[float] = None
 
+    #: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`).
+    RUNTIME_FIELDS = ("mass", "inertia", "gravity")
+
 
 @dataclass
 class Scenario:
@@ -158,6 +161,10 @@ class Scenario:
     drag: Optional[Drag] = None
     #: the controller's model of mass, inertia and gravity (None: exact, the plant's).
     controller_model: Optional[ControllerModel] = None
+
+    #: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`; the
+    #: other blocks' are their own classes').
+    RUNTIME_FIELDS = ("target_position",)
 
 
 class ScenarioError(InputError):

@@ -65,6 +65,7 @@ applied thrust).  A law gives the value and its time derivative along
 ``d b3/dt = R (Omega x e3)``.
 """
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -167,6 +168,28 @@ class ModifiedTrace:
         self._A = np.diag(a)
         return self
 
+    #: the gains that are run-time parameters of the compiled loop
+    #: (:mod:`se3drake.core.parameters`; ``form`` is structure).
+    RUNTIME_FIELDS = ("KR", "KOmega", "a")
+
+    def runtime_parameters(self):
+        """K_R, K_Omega and (a_1, a_2, a_3) of (5.3), checked floats."""
+        self.check()
+        return {"KR": float(self.KR), "KOmega": float(self.KOmega), "a": self._a}
+
+    def with_runtime_parameters(self, values):
+        """A copy whose (5.3) computes with these gains (symbolic in the trace); A =
+        diag(a) is built from ``a`` (its zeros stay zeros)."""
+        law = copy.copy(self.check())
+        law.KR = values.get("KR", law.KR)
+        law.KOmega = values.get("KOmega", law.KOmega)
+        if "a" in values:
+            a = np.asarray(values["a"], dtype=object).reshape(3)
+            law._a = a
+            law._A = np.array([[a[i] if i == j else 0.0 for j in range(3)]
+                               for i in range(3)], dtype=object)
+        return law
+
     def linear_gains(self):
         """(K, K_Omega) of the error dynamics linearised at (I, 0), J theta'' + K_Omega
         theta' + K theta = 0: K = K_R diag(A - a_i), A = a_1 + a_2 + a_3 (both forms)."""
@@ -219,6 +242,22 @@ class QuaternionPD:
         self._s = 1.0 if self.sign == "printed" else -1.0
         self._short_way = self.sign == "short_way"
         return self
+
+    #: the gains that are run-time parameters of the compiled loop
+    #: (:mod:`se3drake.core.parameters`; ``sign`` is structure).
+    RUNTIME_FIELDS = ("KQ", "KOmega")
+
+    def runtime_parameters(self):
+        """K_Q and K_Omega (floats)."""
+        self.check()
+        return {"KQ": float(self.KQ), "KOmega": float(self.KOmega)}
+
+    def with_runtime_parameters(self, values):
+        """A copy computing with these gains (symbolic in the trace)."""
+        law = copy.copy(self.check())
+        law.KQ = values.get("KQ", law.KQ)
+        law.KOmega = values.get("KOmega", law.KOmega)
+        return law
 
     def linear_gains(self):
         """(K, K_Omega) of the error dynamics linearised at (Q, Omega) = (I, 0), where

@@ -50,6 +50,7 @@ every operation is the regulation law's with ``- 0.0`` or ``+ 0.0`` appended, so
 two forms agree bit for bit (``xbar = x_d``).
 """
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,8 +98,34 @@ def vertical_margin(name, M_vertical, max_abs_acceleration_per_axis, gravity, ti
     return margin - a[2]
 
 
+class CheckedGains:
+    """A translational law whose ``check(g)`` leaves its gains, per axis, in
+    ``self._arrays`` in the order of ``RUNTIME_FIELDS``: those gains are run-time
+    parameters of the compiled loop (:mod:`se3drake.core.parameters`; the law's
+    conditions are checked in float on every loop built, the trace computes with
+    symbolic gains)."""
+    RUNTIME_FIELDS = ()
+
+    def runtime_parameters(self):
+        """The checked gains (floats), by field name."""
+        return dict(zip(self.RUNTIME_FIELDS, self._checked()))
+
+    def with_runtime_parameters(self, values):
+        """A copy computing with these gains (the others as checked)."""
+        law = copy.copy(self)
+        law._arrays = tuple(values.get(k, a) for k, a in zip(self.RUNTIME_FIELDS,
+                                                             self._checked()))
+        return law
+
+    def _checked(self):
+        arrays = getattr(self, "_arrays", None)
+        if arrays is None:
+            raise ValueError(f"{type(self).__name__}: call check(gravity) first")
+        return arrays
+
+
 @dataclass
-class NestedSaturation:
+class NestedSaturation(CheckedGains):
     """Gains of the nested saturation (5.1); defaults are Table 5.2.
 
     Attributes:
@@ -111,6 +138,22 @@ class NestedSaturation:
     M2: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
     K1: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
     K2: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
+
+    #: the gains that are run-time parameters of the compiled loop (:class:`CheckedGains`;
+    #: with the derived ``K1_over_K2``, computed in float as :meth:`thrust_jet` does, so
+    #: Table 6.3's K1 = K2 still folds ``(K1/K2) v`` to ``v``).
+    RUNTIME_FIELDS = ("M1", "M2", "K1", "K2")
+
+    def runtime_parameters(self):
+        p = super().runtime_parameters()
+        p["K1_over_K2"] = p["K1"] / p["K2"]
+        return p
+
+    def with_runtime_parameters(self, values):
+        law = super().with_runtime_parameters(values)
+        if "K1_over_K2" in values:
+            law._ratio = values["K1_over_K2"]
+        return law
 
     def check(self, gravity):
         """Raise ValueError naming the violated condition of Section 5.1."""
@@ -173,7 +216,9 @@ class NestedSaturation:
         """
         M1, M2, K1, K2 = self._arrays
         ev, ad, jd, sd = tracking_terms(v, reference)
-        r = K1 / K2
+        r = self.__dict__.get("_ratio")          # (a run-time parameter in the trace)
+        if r is None:
+            r = K1 / K2
         b0 = K1 * e + r * ev
         t1 = np.tanh(b0 / M1)
         a0 = K2 * ev + M1 * t1

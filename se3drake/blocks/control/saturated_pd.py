@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from se3drake.blocks.control.nested_saturation import (
+    CheckedGains,
     minus,
     plus_scaled,
     tracking_terms,
@@ -37,7 +38,7 @@ from se3drake.core.geometry import E3
 
 
 @dataclass
-class SaturatedPD:
+class SaturatedPD(CheckedGains):
     """Gains of the saturated PD.
 
     Attributes:
@@ -48,6 +49,9 @@ class SaturatedPD:
     kx: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
     kv: list[float] = field(default_factory=lambda: [2.0, 2.0, 2.0])
     M: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
+
+    #: the gains that are run-time parameters of the compiled loop (:class:`CheckedGains`).
+    RUNTIME_FIELDS = ("kx", "kv", "M")
 
     def check(self, gravity):
         """Raise ValueError naming the violated condition."""

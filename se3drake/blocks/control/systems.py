@@ -64,6 +64,8 @@ from se3drake.blocks.vehicle.vehicle_plant import check_inertia
 from se3drake.core._system import (template_system, SingularConfigurationError, describe_state, symbolic_quiet,
                                    scalar_value, values)
 from se3drake.core.geometry import E3, STANDARD_GRAVITY
+from se3drake.core.parameters import (float_values, law_parameters, own, set_attributes,
+                                      with_law_parameters)
 
 
 #: size of ``attitude_reference`` per representation of the extraction/tracker pair.
@@ -207,6 +209,17 @@ def TranslationalController_(T):
             Impl._construct(self, other.law, other.mass, other.gravity, other.target_position,
                             other.target_input, other.thrust_law, other.reference_input,
                             converter=converter)
+
+        def runtime_parameters(self):
+            """The controller's m and g, xbar and the law's gains (``law.K1``, ...) now:
+            run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
+            return {**float_values(self, ("mass", "gravity", "target_position")),
+                    **law_parameters("law", self.law)}
+
+        def use_runtime_parameters(self, values):
+            """Compute the jet with these values (the symbolic clone of the trace)."""
+            set_attributes(self, own(values))
+            self.law = with_law_parameters("law", self.law, values)
 
         @symbolic_quiet(T)
         def _calc(self, context, output):
@@ -354,6 +367,17 @@ def AttitudeTracker_(T):
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.stabilizer, other.inertia, converter=converter)
+
+        def runtime_parameters(self):
+            """The controller's J and the stabilizer's gains (``stabilizer.KR``, ...)
+            now: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
+            return {**float_values(self, ("inertia",)),
+                    **law_parameters("stabilizer", self.stabilizer)}
+
+        def use_runtime_parameters(self, values):
+            """Compute (4.6)/(4.8) with these values (the symbolic clone of the trace)."""
+            set_attributes(self, own(values))
+            self.stabilizer = with_law_parameters("stabilizer", self.stabilizer, values)
 
         @symbolic_quiet(T)
         def _calc(self, context, output):

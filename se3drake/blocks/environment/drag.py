@@ -52,6 +52,7 @@ Signals of :class:`AerodynamicDrag`:
 ======================  ====  =================================================
 """
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -67,6 +68,8 @@ from se3drake.blocks.vehicle.vehicle_plant import (
 )
 from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import STANDARD_GRAVITY
+from se3drake.core.parameters import (float_values, law_parameters, own, set_attributes,
+                                      with_law_parameters)
 
 
 def _number(name, value, minimum=0.0, strict=False):
@@ -126,6 +129,22 @@ class Drag:
     body_areas: Optional[list[float]] = None
     smoothing: float = 1e-3
 
+    #: the rotor-drag coefficients are run-time parameters of the compiled loop
+    #: (:mod:`se3drake.core.parameters`); the quadratic drag's numbers, which the law
+    #: branches on (isotropic, zero), are structure.
+    RUNTIME_FIELDS = ("rotor_drag",)
+
+    def runtime_parameters(self):
+        """(d_x, d_y, d_z) (floats)."""
+        return {"rotor_drag": _nonnegative3("rotor_drag", self.rotor_drag)}
+
+    def with_runtime_parameters(self, values):
+        """A copy whose rotor force uses these coefficients (symbolic in the trace);
+        which terms the law has is decided on the float values, as before."""
+        law = copy.copy(self)
+        law._traced_rotor = np.asarray(values["rotor_drag"], dtype=object).reshape(3)
+        return law
+
     def check(self):
         _nonnegative3("rotor_drag", self.rotor_drag)
         if not isinstance(self.thrust_scaled, (bool, np.bool_)):
@@ -170,7 +189,9 @@ class Drag:
 
     def rotor_force(self, v_rel, R, k=1.0):
         """-k R D R^T v_rel (N), inertial frame."""
-        d = np.asarray(self.rotor_drag, dtype=float).reshape(3)
+        d = self.__dict__.get("_traced_rotor")
+        if d is None:
+            d = np.asarray(self.rotor_drag, dtype=float).reshape(3)
         vb = R.T @ v_rel
         return -k * (R @ (d * vb))
 
@@ -251,6 +272,17 @@ def AerodynamicDrag_(T):
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.drag, other.mass, other.gravity, other.representation,
                             converter=converter)
+
+        def runtime_parameters(self):
+            """m, g of the thrust scaling and the rotor drag (``drag.rotor_drag``) now:
+            run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
+            return {**float_values(self, ("mass", "gravity")),
+                    **law_parameters("drag", self.drag)}
+
+        def use_runtime_parameters(self, values):
+            """Compute the drag with these values (the symbolic clone of the trace)."""
+            set_attributes(self, own(values))
+            self.drag = with_law_parameters("drag", self.drag, values)
 
         def _velocity_attitude(self, context):
             if self.state_port is None:

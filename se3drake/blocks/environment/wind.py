@@ -90,6 +90,7 @@ does not vary with altitude (no wind shear), and the altitude is a fixed
 parameter (the turbulence does not follow the vehicle's height).
 """
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -107,6 +108,7 @@ from pydrake.systems.primitives import (
 
 from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.checks import vector3
+from se3drake.core.parameters import law_parameters, with_law_parameters
 from se3drake.core.scalar import select
 
 #: feet per metre (exact: 1 ft = 0.3048 m).
@@ -156,11 +158,35 @@ def _cos(x):
     return sym.cos(x) if isinstance(x, sym.Expression) else np.cos(x)
 
 
+def _real(c):
+    """A velocity component as a number: a float, or (a run-time parameter in the
+    compiled loop's trace) the Expression itself."""
+    return c if isinstance(c, sym.Expression) else float(c)
+
+
+class _VectorFields:
+    """A wind whose 3-vector fields ``RUNTIME_FIELDS`` are run-time parameters of the
+    compiled loop (:mod:`se3drake.core.parameters`)."""
+    RUNTIME_FIELDS = ()
+
+    def runtime_parameters(self):
+        self.check()
+        return {k: np.asarray(getattr(self, k), dtype=float).reshape(3)
+                for k in self.RUNTIME_FIELDS}
+
+    def with_runtime_parameters(self, values):
+        """A copy whose velocity is computed with these vectors (symbolic in the trace)."""
+        w = copy.copy(self)
+        for k, v in values.items():
+            setattr(w, k, list(np.asarray(v, dtype=object).reshape(3)))
+        return w
+
+
 # ---------------------------------------------------------------------------
 # Models
 # ---------------------------------------------------------------------------
 @dataclass
-class ConstantWind:
+class ConstantWind(_VectorFields):
     """A constant air velocity.
 
     Attributes:
@@ -168,13 +194,15 @@ class ConstantWind:
     """
     velocity: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
+    RUNTIME_FIELDS = ("velocity",)
+
     def check(self):
         vector3("ConstantWind", "velocity", self.velocity)
         return self
 
     def velocity_at(self, t):
         """The air velocity at time t (any scalar type)."""
-        return np.array([float(c) + 0.0 * t for c in self.velocity])
+        return np.array([_real(c) + 0.0 * t for c in self.velocity])
 
     def breakpoints(self):
         """Times where the signal is not smooth (none)."""
@@ -182,7 +210,7 @@ class ConstantWind:
 
 
 @dataclass
-class GustWind:
+class GustWind(_VectorFields):
     """A base wind plus a gust switched on at ``onset``.
 
     ``w(t) = base + s(t) gust`` with ``s`` the gust profile: ``s = 1`` for
@@ -212,6 +240,10 @@ class GustWind:
     rise_time: float = 0.0
     shape: str = "linear"
 
+    #: the velocities are run-time parameters; the onset and the rise (the
+    #: Simulator's breakpoints) and the shape are structure.
+    RUNTIME_FIELDS = ("base", "gust")
+
     def check(self):
         vector3("GustWind", "base", self.base)
         vector3("GustWind", "gust", self.gust)
@@ -234,7 +266,7 @@ class GustWind:
     def velocity_at(self, t):
         """The air velocity at time t (any scalar type)."""
         s = self.profile(t)
-        return np.array([float(b) + s * float(g) for b, g in zip(self.base, self.gust)])
+        return np.array([_real(b) + s * _real(g) for b, g in zip(self.base, self.gust)])
 
     def breakpoints(self):
         """Times where the signal is not smooth: the onset and the end of the rise."""
@@ -455,6 +487,15 @@ def WindSource_(T):
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.wind, converter=converter)
+
+        def runtime_parameters(self):
+            """The wind's velocities (``wind.velocity``, ...) now: run-time parameters
+            of the compiled loop (:mod:`se3drake.core.parameters`)."""
+            return law_parameters("wind", self.wind)
+
+        def use_runtime_parameters(self, values):
+            """Compute w(t) with these values (the symbolic clone of the trace)."""
+            self.wind = with_law_parameters("wind", self.wind, values)
 
         def _noop(self, context):
             pass

@@ -90,6 +90,10 @@ class SensorSuite:
     period: float = 0.01
     seed: int = 1
 
+    #: the bias is a run-time parameter of the compiled loop (the value of the
+    #: ``gyro_bias`` ConstantVectorSource, :mod:`se3drake.run.compiled_params`).
+    RUNTIME_FIELDS = ("gyro_bias",)
+
     def check(self):
         if not (self.attitude_noise >= 0 and self.gyro_noise >= 0):
             raise ValueError(f"sensors: noise bounds must be >= 0, got attitude_noise="

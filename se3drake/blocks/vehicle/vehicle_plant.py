@@ -58,6 +58,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 
 from se3drake.core._system import (template_system, Guard, SingularConfigurationError, describe_state, first_failed,
                                    symbolic_quiet)
+from se3drake.core.parameters import float_values, set_attributes
 from se3drake.core.geometry import (
     E3,
     STANDARD_GRAVITY,
@@ -270,6 +271,21 @@ def VehiclePlant_(T):
             Impl._construct(self, other.mass, other.inertia, other.gravity,
                             other.representation, other.k_manifold, other.project,
                             converter=converter)
+
+        #: the numbers of (2.9)-(2.10) a run may change (:mod:`se3drake.core.parameters`):
+        #: m, g, J and J^-1 (J^-1 computed once in float from J, as the diagram runs).
+        RUNTIME_PARAMETERS = ("mass", "gravity", "inertia", "inertia_inv")
+        #: J^-1's equal entries are equal by round-off only (``numpy.linalg.inv`` of a
+        #: symmetric J is not symmetric to the last bit): not structure.
+        RUNTIME_UNTIED = ("inertia_inv",)
+
+        def runtime_parameters(self):
+            """m, g, J, J^-1 now (floats): run-time parameters of the compiled loop."""
+            return float_values(self, self.RUNTIME_PARAMETERS)
+
+        def use_runtime_parameters(self, values):
+            """Compute (2.9)-(2.10) with these values (the symbolic clone of the trace)."""
+            set_attributes(self, values)
 
         # -- state helpers ---------------------------------------------------
         def set_state(self, context, position=(0, 0, 0), velocity=(0, 0, 0),

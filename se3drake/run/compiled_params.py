@@ -1,0 +1,198 @@
+"""The run-time parameters of a compiled loop: the numbers of its blocks (mass, inertia,
+gains, wind, drag, ...) that the generated code reads from its input vector instead
+of holding them as constants, so that one program serves every value.
+
+What a block declares is :mod:`se3drake.core.parameters`' protocol
+(``runtime_parameters()``, ``use_runtime_parameters(values)``); a Drake leaf's numeric
+parameters (``ConstantVectorSource``'s value: a sensor bias, a mean wind) are run-time
+parameters too, named ``numeric_parameter[i]``.
+
+The *layout* (:func:`parameter_layout`) lists, for every compiled block, each parameter's
+name, shape, which of its entries are constants of the code (0, 1 or not finite:
+:func:`se3drake.core.parameters.structural`) and which of the others are equal (one
+variable each group: ``groups``); it is part of the loop's structure, so of the cache
+key of its trace.  Equal entries share a variable as the constants they replace did:
+the gyroscopic term ``Omega x J Omega`` of an isotropic J is 0 in the code, as in the
+code with constants, and a diagonal J costs what it did (a study that scales J keeps
+the pattern; one that makes two equal moments differ is another structure, traced
+once more).  A block lists in ``RUNTIME_UNTIED`` the parameters whose equal entries are
+equal by round-off only (the plant's ``inertia_inv``: ``numpy.linalg.inv`` of a
+symmetric J is not symmetric to the last bit, and which entries agree changes with the
+values); theirs are not shared.  The trace (:mod:`se3drake.run.compiled_trace`) gives each group a
+symbolic variable and a parameter slot of the program (``z`` after the inputs);
+:func:`parameter_vector` reads the values of a float loop of that structure into those
+slots.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Mapping, Sequence
+
+import numpy as np
+import pydrake.symbolic as sym
+
+from se3drake.core.parameters import structural
+
+
+#: the name of a Drake leaf's numeric parameter group i.
+NUMERIC = "numeric_parameter[{}]"
+
+
+class ParameterError(ValueError):
+    """Values that do not fit a compiled loop's parameters (an unknown name, another
+    shape, or another structure: an entry traced as a constant that differs)."""
+
+
+def block_parameters(system) -> Dict[str, np.ndarray]:
+    """A float block's run-time parameters now, {name: float array}: its
+    ``runtime_parameters()`` and its Drake numeric parameters (their default values,
+    which the diagram's contexts start from)."""
+    out: Dict[str, np.ndarray] = {}
+    get = getattr(system, "runtime_parameters", None)
+    if get is not None:
+        out.update({k: np.array(v, dtype=float) for k, v in get().items()})
+    if system.num_numeric_parameter_groups():
+        ctx = system.CreateDefaultContext()
+        for i in range(system.num_numeric_parameter_groups()):
+            out[NUMERIC.format(i)] = np.array(ctx.get_numeric_parameter(i).CopyToVector(),
+                                              dtype=float)
+    return out
+
+
+def parameter_layout(systems: Sequence[Any], kept: Sequence[bool]) -> List[dict]:
+    """The parameters of the compiled blocks of a loop (module doc), in block order:
+    ``{"block": k, "name", "shape", "constants": {flat index: float hex},
+    "groups": [[flat indices of equal entries], ...]}`` (JSON-ready; one slot of z per
+    group, in order)."""
+    layout = []
+    for k, s in enumerate(systems):
+        if kept[k]:
+            continue
+        untied = set(getattr(s, "RUNTIME_UNTIED", ()))
+        for name, v in block_parameters(s).items():
+            flat = v.reshape(-1)
+            const = {str(j): float(x).hex() for j, x in enumerate(flat) if structural(x)}
+            groups: Dict[str, List[int]] = {}
+            for j, x in enumerate(flat):
+                if str(j) not in const:
+                    groups.setdefault(str(j) if name in untied else float(x).hex(),
+                                      []).append(j)
+            layout.append({"block": k, "name": name, "shape": list(v.shape),
+                           "constants": const, "groups": list(groups.values())})
+    return layout
+
+
+def symbolic_values(prog, layout: Sequence[dict], k: int, label: str) -> Dict[str, Any]:
+    """Block ``k``'s parameters for its symbolic clone: each group of equal entries one
+    new Variable with a parameter slot of ``prog`` (the first slot's ``offset`` recorded
+    in ``layout``), the constants as floats.  {name: object array of the parameter's
+    shape}."""
+    out = {}
+    for p in layout:
+        if p["block"] != k:
+            continue
+        size = int(np.prod(p["shape"], dtype=int))
+        a = np.empty(size, dtype=object)
+        for j, h in p["constants"].items():
+            a[int(j)] = float.fromhex(h)
+        p["offset"] = prog.num_parameters
+        for group in p["groups"]:
+            v = sym.Variable(f"{label}.{p['name']}[{group[0]}]")
+            prog.add_parameter(v)
+            for j in group:
+                a[j] = sym.Expression(v)
+        out[p["name"]] = a.reshape(p["shape"])
+    return out
+
+
+def use_symbolic(system, context, values: Mapping[str, Any]):
+    """Make a symbolic clone (``system``, its ``context``) compute with ``values``."""
+    rest = {}
+    for name, v in values.items():
+        if name.startswith("numeric_parameter["):
+            i = int(name[len("numeric_parameter["):-1])
+            flat = [x if isinstance(x, sym.Expression) else sym.Expression(float(x))
+                    for x in np.asarray(v, dtype=object).reshape(-1)]
+            context.get_mutable_numeric_parameter(i).SetFromVector(np.array(flat, dtype=object))
+        else:
+            rest[name] = v
+    if rest:
+        system.use_runtime_parameters(rest)
+
+
+def parameter_vector(plan, systems: Sequence[Any]) -> np.ndarray:
+    """The values of the plan's parameter slots (``z[num_inputs:]``) read from the float
+    blocks ``systems`` (a loop of the plan's structure, in the plan's block order).
+
+    Raises:
+        ParameterError: a block lacks a parameter, has another shape, or an entry the
+            code holds as a constant has another value (another structure).
+    """
+    out = np.zeros(plan.get("num_parameters", 0))
+    values: Dict[int, Dict[str, np.ndarray]] = {}
+    for p in plan.get("parameters", ()):
+        k = p["block"]
+        if k not in values:
+            values[k] = block_parameters(systems[k])
+        v = values[k].get(p["name"])
+        where = f"{plan['system_names'][k]}.{p['name']}"
+        if v is None or list(v.shape) != list(p["shape"]):
+            raise ParameterError(f"compiled loop: {where} is not a parameter of shape "
+                                 f"{p['shape']} of this block")
+        out[p["offset"]:p["offset"] + len(p["groups"])] = _fit(where, p, v)
+    return out
+
+
+_STRUCTURE = ("(which entries are 0, 1 or not finite, and which are equal, is part of the "
+              "loop's structure: build the loop for these values)")
+
+
+def _fit(where, p, v) -> np.ndarray:
+    """The values of ``v``'s groups (``p``: a layout row), after checking that ``v`` has
+    the row's structure."""
+    flat = np.asarray(v, dtype=float).reshape(-1)
+    for j, h in p["constants"].items():
+        if float(flat[int(j)]).hex() != h:
+            raise ParameterError(
+                f"compiled loop: {where}[{j}] = {flat[int(j)]!r} but the code was generated "
+                f"with the constant {float.fromhex(h)!r} there {_STRUCTURE}")
+    out = np.empty(len(p["groups"]))
+    for g, group in enumerate(p["groups"]):
+        x = flat[group[0]]
+        if structural(x) or any(flat[j] != x for j in group):
+            what = "these entries as one parameter" if len(group) > 1 else "this entry"
+            raise ParameterError(f"compiled loop: {where}{group} = {flat[group].tolist()}: "
+                                 f"the code reads {what} {_STRUCTURE}")
+        out[g] = x
+    return out
+
+
+def named_parameters(plan, vector) -> Dict[str, np.ndarray]:
+    """{``block.name``: value (float array of its shape)} from a parameter vector."""
+    out = {}
+    for p in plan.get("parameters", ()):
+        a = np.zeros(int(np.prod(p["shape"], dtype=int)))
+        for j, h in p["constants"].items():
+            a[int(j)] = float.fromhex(h)
+        for g, group in enumerate(p["groups"]):
+            a[group] = vector[p["offset"] + g]
+        out[f"{plan['system_names'][p['block']]}.{p['name']}"] = a.reshape(p["shape"])
+    return out
+
+
+def set_named(plan, vector, values: Mapping[str, Any]) -> np.ndarray:
+    """A copy of ``vector`` with the parameters ``values`` ({``block.name``: value}) set."""
+    rows = {f"{plan['system_names'][p['block']]}.{p['name']}": p
+            for p in plan.get("parameters", ())}
+    out = np.array(vector, dtype=float)
+    for name, value in values.items():
+        p = rows.get(name)
+        if p is None:
+            raise ParameterError(f"compiled loop: no parameter {name!r} (the loop's are "
+                                 f"{', '.join(rows) or 'none'})")
+        v = np.asarray(value, dtype=float)
+        if list(v.shape) != list(p["shape"]):
+            raise ParameterError(f"compiled loop: {name} has shape {p['shape']}, got "
+                                 f"{list(v.shape)}")
+        out[p["offset"]:p["offset"] + len(p["groups"])] = _fit(name, p, v)
+    return out

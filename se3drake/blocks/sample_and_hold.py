@@ -143,6 +143,10 @@ class SampleAndHold:
     delay: float = 0.2
     channels: list[str] = field(default_factory=list)
 
+    #: numbers of a block that stays a Drake system (discrete state): not in the compiled
+    #: loop's generated code, so not part of its structure (:mod:`se3drake.core.parameters`).
+    RUNTIME_FIELDS = ("period", "delay")
+
     def check(self, names=None):
         if not (np.isfinite(self.period) and self.period > 0):
             raise ValueError(f"sample_and_hold.period must be > 0, got {self.period}")

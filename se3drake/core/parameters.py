@@ -23,9 +23,13 @@ The protocol (all optional; a block without it has no run-time parameters):
     :func:`law_parameters` and :func:`with_law_parameters` prefix the names
     (``law.K1``).
 ``RUNTIME_FIELDS`` (a class attribute of a law's or a scenario's dataclass)
-    The fields whose values are run-time parameters of the blocks built from it:
+    The fields whose values are not constants of the compiled code: run-time
+    parameters of the blocks built from it, or numbers of blocks that stay Drake
+    systems (a random source's seed and period, a sample-and-hold's delay):
     :func:`se3drake.run.simulate.scenario_key` leaves them out of the key of the
-    compiled code's cache.
+    compiled code's cache (a loop built from a cached trace is checked against its
+    Diagram, :func:`se3drake.run.compiled.agrees_with_reference`, so a field listed
+    by mistake costs a trace, not a wrong result).
 
 A number that a block's construction or its calc methods *branch* on (a saturation
 that is off when its level is 0, a representation, a flag) is not a run-time parameter:
@@ -117,5 +121,5 @@ def _zeros(v):
     if isinstance(v, (list, tuple)):
         return type(v)(_zeros(x) for x in v)
     if isinstance(v, np.ndarray):
-        return np.zeros_like(v, dtype=float)
-    return 0.0
+        return np.zeros_like(v)
+    return type(v)(0) if isinstance(v, (int, float, np.integer, np.floating)) else v

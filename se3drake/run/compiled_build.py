@@ -25,6 +25,11 @@ from se3drake.core.progress import PhaseProgress
 FORMAT_VERSION = 6
 
 
+#: what this process has done: ``traces`` (loops traced), ``libraries`` (C compilations
+#: run; a library found in the cache is not counted).  For studies' reports and tests.
+COUNTS = {"traces": 0, "libraries": 0}
+
+
 class CompileError(RuntimeError):
     """The loop cannot be compiled (a block that does not convert to Expression, a
     branch on values, ...).  The message names the block."""
@@ -95,6 +100,7 @@ def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path
         c = Path(tmp) / "loop.c"
         c.write_text(source)
         so = Path(tmp) / "loop.so"
+        COUNTS["libraries"] += 1
         shown = PhaseProgress("compiling the loop", progress=progress)
         what = f"{len(source) / 1e3:.0f} kB of generated C with {Path(cc).name}"
         proc = subprocess.Popen([cc, *C_FLAGS, "-o", str(so), str(c), "-lm"],

@@ -21,7 +21,7 @@ symmetric J is not symmetric to the last bit, and which entries agree changes wi
 values); theirs are not shared.  The trace (:mod:`se3drake.run.compiled_trace`) gives each group a
 symbolic variable and a parameter slot of the program (``z`` after the inputs);
 :func:`parameter_vector` reads the values of a float loop of that structure into those
-slots.
+slots, and :func:`agrees_with_reference` checks a loop built from a cached trace.
 """
 
 from __future__ import annotations
@@ -196,3 +196,49 @@ def set_named(plan, vector, values: Mapping[str, Any]) -> np.ndarray:
                                  f"{list(v.shape)}")
         out[p["offset"]:p["offset"] + len(p["groups"])] = _fit(name, p, v)
     return out
+
+
+#: the times at which :func:`agrees_with_reference` compares a loop with its Diagram.
+PROBE_TIMES = (0.25, 250.0)
+
+
+def agrees_with_reference(loop, tol: float = 1e-9) -> bool:
+    """Whether a :class:`~se3drake.run.compiled.CompiledLoop` computes what its plain
+    Diagram (``loop.reference_diagram``) does: the time derivatives and every compiled
+    output, at the default state perturbed (a fixed draw, 5 % of each entry's size
+    plus 0.05; the kept blocks' discrete states, such as noise samples, copied) and at
+    :data:`PROBE_TIMES`, to ``tol`` (relative to the larger of 1 and the values; NaN
+    only where both are NaN).  False also when either raises there.  A loop built
+    from a cached trace is checked so (:func:`~se3drake.run.compiled.compile_loop`): a
+    number its key left out that is not a run-time parameter shows here."""
+    ref, new = loop.reference_diagram, loop.diagram
+    rc, nc = ref.CreateDefaultContext(), new.CreateDefaultContext()
+    x0 = rc.get_continuous_state_vector().CopyToVector()
+    x = x0 + 0.05 * (1.0 + np.abs(x0)) * np.random.default_rng(2026).uniform(-1, 1, x0.size)
+    ref_systems = list(ref.GetSystems())
+    sctx = loop.system.GetMyContextFromRoot(nc)
+    try:
+        with np.errstate(all="ignore"):
+            for t in PROBE_TIMES:
+                rc.SetTime(t)
+                rc.SetContinuousState(x)
+                nc.SetTime(t)
+                loop.set_state_from(rc, nc)     # and the kept blocks' (noise samples)
+                a = [ref.EvalTimeDerivatives(rc).CopyToVector()]
+                b = [new.EvalTimeDerivatives(nc).CopyToVector()]
+                for j, out in enumerate(loop.plan["outputs"]):
+                    ks, ps = out["block"]
+                    s = ref_systems[ks]
+                    a.append(np.asarray(s.get_output_port(ps).Eval(s.GetMyContextFromRoot(rc))))
+                    b.append(np.asarray(loop.system.get_output_port(j).Eval(sctx)))
+                for u, v in zip(a, b):
+                    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+                    if u.shape != v.shape or not np.array_equal(np.isnan(u), np.isnan(v)):
+                        return False
+                    ok = ~np.isnan(u)
+                    scale = np.maximum(1.0, np.maximum(np.abs(u[ok]), np.abs(v[ok])))
+                    if np.any(~(np.abs(u[ok] - v[ok]) <= tol * scale)):
+                        return False
+    except Exception:  # noqa: BLE001 - a probe that cannot run proves nothing
+        return False
+    return True

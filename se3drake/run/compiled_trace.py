@@ -12,7 +12,7 @@ import numpy as np
 import pydrake.symbolic as sym
 
 from se3drake.run import codegen
-from se3drake.run.compiled_build import FORMAT_VERSION, CompileError
+from se3drake.run.compiled_build import COUNTS, FORMAT_VERSION, CompileError
 from se3drake.run.compiled_params import parameter_layout, symbolic_values, use_symbolic
 from se3drake.core.progress import PhaseProgress
 from se3drake.core.scalar import symbolic_arithmetic
@@ -100,6 +100,7 @@ def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bo
     arrays here: :func:`~se3drake.core.scalar.symbolic_arithmetic` (numpy's spurious
     "invalid value" of drake#17898 is no warning: with ``-W error`` it would be a
     CompileError and the run would fall back to the diagram)."""
+    COUNTS["traces"] += 1
     with symbolic_arithmetic():
         return _trace(diagram, expose, progress, layout)
 

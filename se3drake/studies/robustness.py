@@ -90,44 +90,46 @@ Sweeps and predictions (the report of record, :mod:`se3drake.reports.robustness_
     which a horizontal force is amplified because the stages differentiate T_d along
     the modelled loop, which lacks the force (its derivation is in the docstring).
 
-Backend: compiled, one trace per distinct parameter set (measured)
-    The compiled backend generates C with every number of the loop as a constant
-    (:mod:`se3drake.run.compiled`), so a new mass, inertia, wind or drag is a new
-    scenario key: a new trace and compile.  Making those numbers run-time inputs
-    of the generated code would need the blocks that own them (``VehiclePlant``,
-    the stages, ``Drag``, the wind sources) to declare them as Drake numeric
-    parameters, outside this module.  Measured on this machine (2 shared cores,
-    load average 1.5-2.4), a 20 s sample with a constant wind and linear drag and
-    a mass error, each sample with new parameters, build included:
+Backend: compiled, one trace per loop structure (measured)
+    The numbers a sample varies (the plant's mass and inertia, the wind's velocity,
+    the rotor drag, the gyro bias; the controller's model stays nominal) are
+    run-time parameters of the compiled loop's generated code
+    (:mod:`se3drake.run.compiled`, :mod:`se3drake.core.parameters`), not constants:
+    the samples of a study share one trace and one C library, and a sample's build is
+    two diagram builds and a check of the loaded code against its Diagram.  Not
+    shared: ``turbulence`` (the Dryden filters are Drake ``LinearSystem`` and
+    ``AffineSystem`` blocks whose matrices are constants of the code: one trace per
+    mean speed and direction), the coaxial helicopter's moving and body masses
+    (``mass_scale`` on Chapter 6's vehicle: the actuator model's numbers are
+    constants), and a sample whose values change the structure (an entry 0 or 1, or
+    two equal entries of a parameter made unequal: the nominal sample of a sweep with
+    no wind, say).  Measured on this machine (2 shared cores, load average 2-2.8),
+    ``se3drake robustness FILE --samples 16 --workers 1 --vary mass_scale=0.9,1.1
+    --vary inertia_scale=0.9,1.1 --vary wind_speed=0,3 --vary rotor_drag_scale=0.5,1.5``
+    (fresh cache; each sample with its own parameters, 20 s simulated):
 
-    =====================================  ===================  =================
-    loop                                   compiled (trace +    diagram backend
-                                           compile + run)
-    =====================================  ===================  =================
-    fig5_2 rotation matrix, 856 steps      0.9-2.9 s (median    1.9-4.3 s (median
-                                           1.7 s); run alone    3.3 s)
-                                           0.05-0.08 s
-    quadrotor_hover with rotors, 2500      1.5-2.7 s (median    6.5-11.9 s (median
-    steps                                  2.2 s); run alone    8.8 s)
-                                           0.2-0.3 s
-    =====================================  ===================  =================
+    =================================  ===================  ===================
+    loop                               constants (before)   parameters (now)
+    =================================  ===================  ===================
+    fig5_2, 600-860 steps: builds      11.7 s (16 traces    2.2 s (1 trace and
+    (sum), simulation (sum), study     and compiles), 1.0   compile, median
+    wall time                          s, 12.9 s            0.085 s a sample),
+                                                            0.8 s, 3.1 s
+    quadrotor_hover with rotors,       11.1 s, 2.6 s,       2.5 s, 2.4 s, 4.9 s
+    ~2500 steps                        13.8 s
+    =================================  ===================  ===================
 
-    (trace 0.7-0.9 s, C compile 0.5-0.6 s per new parameter set.)  The diagram
-    backend misses the ~3 s per 20 s sample it would need to be acceptable for the
-    quadrotor, and the compiled backend with a fresh compile is faster for both
-    loops, with the same integration steps (so the same results to round-off); so
-    the samples run on the scenario's backend (``compiled`` by default,
-    ``--backend diagram`` to avoid the compiler).  Samples that share their
-    parameters (a sweep's grid point with several initial states) share one
-    compiled loop: consecutive samples go to one task and the worker keeps its
-    runners.  Costs of a compile per sample: each new parameter set leaves a trace
-    and a library of about 80 KB each in the compile cache (``$SE3DRAKE_CACHE_DIR``,
-    default ``~/.cache/se3drake``; a rerun of the same study loads them, about
-    0.6 s instead of 1.5 s), and each built loop costs its worker about 2 MB that
-    Python does not return (0.7-1 MB with the diagram backend); so a local pool
-    replaces a worker after :data:`RECYCLE_SAMPLES` samples when a worker would run
-    more than that (``ProcessPoolExecutor(max_tasks_per_child=...)``, started with
-    ``spawn``).
+    with the same integration steps and results (final errors equal to 2e-16), and
+    2 cache files instead of 32.  The samples run on the scenario's backend
+    (``compiled`` by default, ``--backend diagram`` to avoid the compiler; the
+    diagram backend takes 2-4 s for fig5_2's 20 s sample and 6-12 s for the
+    quadrotor's).  Samples with equal parameters (a sweep's grid point with several
+    initial states) share one built loop: consecutive samples go to one task and the
+    worker keeps its runners.  Each built loop still costs its worker about 2 MB
+    that Python does not return (1.9 MB measured for fig5_2, 2.4 MB before), so a
+    local pool replaces a worker after :data:`RECYCLE_SAMPLES` samples when a worker
+    would run more than that (``ProcessPoolExecutor(max_tasks_per_child=...)``,
+    started with ``spawn``).
 """
 
 import copy

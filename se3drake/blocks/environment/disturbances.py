@@ -46,6 +46,10 @@ class RandomWrench:
     period: float = 0.01
     seed: int = 7
 
+    #: numbers of the random source, a block that stays a Drake system: not in the
+    #: compiled loop's generated code (:mod:`se3drake.core.parameters`).
+    RUNTIME_FIELDS = ("period", "seed")
+
     def check(self):
         if not (self.force >= 0 and self.torque >= 0):
             raise ValueError(f"disturbance: force and torque bounds must be >= 0, got "

@@ -304,6 +304,11 @@ class DrydenWind:
     period: float = 0.005
     seed: int = 11
 
+    #: the seed is the random source's (a block that stays a Drake system); the other
+    #: numbers make the shaping filters' matrices (Drake's LinearSystem, AffineSystem),
+    #: constants of the compiled loop's code, so part of its structure.
+    RUNTIME_FIELDS = ("seed",)
+
     # -- parameters -----------------------------------------------------------
     def check(self):
         _number("DrydenWind", "mean_speed", self.mean_speed, minimum=0.0)

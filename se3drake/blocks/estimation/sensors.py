@@ -91,8 +91,9 @@ class SensorSuite:
     seed: int = 1
 
     #: the bias is a run-time parameter of the compiled loop (the value of the
-    #: ``gyro_bias`` ConstantVectorSource, :mod:`se3drake.run.compiled_params`).
-    RUNTIME_FIELDS = ("gyro_bias",)
+    #: ``gyro_bias`` ConstantVectorSource, :mod:`se3drake.run.compiled_params`); the
+    #: noise sources' period and seed are numbers of blocks that stay Drake systems.
+    RUNTIME_FIELDS = ("gyro_bias", "period", "seed")
 
     def check(self):
         if not (self.attitude_noise >= 0 and self.gyro_noise >= 0):

@@ -77,7 +77,8 @@ def test_a_program_reads_its_parameters_after_its_inputs():
     out = [0.0]
     assert ns["f"]([3.0, 2.0, 7.0], out, [0.0]) == 0 and out == [6.0]
     assert prog.num_inputs == 1 and prog.num_parameters == 2
-    assert "z[1] * z[0]" in codegen.emit_c(prog, spec) or "z[0] * z[1]" in codegen.emit_c(prog, spec)
+    c = codegen.emit_c(prog, spec)
+    assert "z[1] * z[0]" in c or "z[0] * z[1]" in c             # p is z[1], after x
     assert prog.num_operations() == 1
 
 

@@ -11,8 +11,8 @@ one operation (common-subexpression elimination), whatever tree they came from.
 
 A program has numbered inputs ``z[0..n)`` and numbered *parameters* (the numbers of
 the blocks that a run sets, not each call: mass, inertia, gains, ...), which the
-emitted function reads after the inputs, from ``z[n + k]``; it yields, for a list of output nodes
-and *guards*, one straight-line function.  A guard is ``(node, minimum)``: the
+emitted functions read after the inputs, from ``z[n + k]``; it yields, for a list of
+output nodes and *guards*, one straight-line function.  A guard is ``(node, minimum)``: the
 function fails with code ``k + 1`` when guard ``k``'s value is not ``>= minimum``
 (NaN fails), before anything else is written; it fails with ``-1`` when an output
 is not finite.  The same program is emitted as C (:func:`emit_c`, compiled by the

@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 import time
 from dataclasses import dataclass, field
 from functools import partial
@@ -374,6 +375,9 @@ _TRACES: Dict[Tuple[str, str], Tuple[dict, str, str]] = {}
 _MAX_TRACES = 16
 
 
+_TRACES_LOCK = threading.Lock()
+
+
 def _reference(make):
     """(handle, diagram, parameter layout) of the plain loop ``make`` builds."""
     b = DiagramBuilder()
@@ -412,9 +416,10 @@ def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, re
             _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
                                              "python": data[2]}).encode())
     if kh is not None:
-        if len(_TRACES) >= _MAX_TRACES and memo not in _TRACES:
-            _TRACES.pop(next(iter(_TRACES)))
-        _TRACES[memo] = data
+        with _TRACES_LOCK:                 # (Dask runs tasks in threads)
+            if len(_TRACES) >= _MAX_TRACES and memo not in _TRACES:
+                _TRACES.pop(next(iter(_TRACES)))
+            _TRACES[memo] = data
     plan, c_source, py_source = data
     names = [s.get_name() for s in ref_diagram.GetSystems()]
     types = [type(s).__name__ for s in ref_diagram.GetSystems()]

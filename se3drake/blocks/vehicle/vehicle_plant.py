@@ -58,7 +58,6 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 
 from se3drake.core._system import (template_system, Guard, SingularConfigurationError, describe_state, first_failed,
                                    symbolic_quiet)
-from se3drake.core.parameters import float_values, set_attributes
 from se3drake.core.geometry import (
     E3,
     STANDARD_GRAVITY,
@@ -74,6 +73,7 @@ from se3drake.core.geometry import (
     rotation_to_euler,
     rotation_to_quaternion,
 )
+from se3drake.core.parameters import float_values, set_attributes
 
 
 REPRESENTATIONS = ("rotation_matrix", "quaternion", "euler")

@@ -194,3 +194,23 @@ def test_a_key_that_leaves_out_a_constant_is_caught(cache):
     loop = compile_loop(lambda b: build(other, builder=b), key="one key")
     assert loop.timings["retraced"] and not loop.timings["cached"]
     assert agrees_with_reference(loop)
+
+
+@pytest.mark.parametrize("wind", ["constant", "gust"])
+def test_wind_and_rotor_drag_are_parameters(wind, cache):
+    from se3drake.blocks.environment.drag import Drag
+    from se3drake.blocks.environment.wind import ConstantWind, GustWind
+    sc = load_scenario(FIG5_2)
+    sc.drag = Drag(rotor_drag=[0.3, 0.25, 0.1], thrust_scaled=True)
+    sc.wind = (ConstantWind(velocity=[2.0, 0.5, 0.2]) if wind == "constant" else
+               GustWind(base=[0.5, 0.2, 0.1], gust=[2.0, 0.7, 0.3], onset=0.1, rise_time=0.3))
+    compiled_loop(sc)
+    other = scaled(sc, 1.3)
+    loop = compiled_loop(other)
+    assert loop.timings["cached"] and not loop.timings.get("retraced")
+    p = loop.parameters()
+    assert np.allclose(p["drag.drag.rotor_drag"], [0.39, 0.325, 0.13])
+    assert ("wind.wind.velocity" in p) == (wind == "constant")
+    a = run(other, duration=1.0, progress=False, backend="diagram")
+    b = run(other, duration=1.0, progress=False, backend="compiled")
+    assert a.steps == b.steps and np.max(np.abs(a.state - b.state)) < 1e-9

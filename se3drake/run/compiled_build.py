@@ -23,7 +23,12 @@ from se3drake.run.batch_c import RUNNER_DECL, runner_source
 
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
+
+
+#: what this process has done: ``traces`` (loops traced), ``libraries`` (C compilations
+#: run; a library found in the cache is not counted).  For studies' reports and tests.
+COUNTS = {"traces": 0, "libraries": 0}
 
 
 class CompileError(RuntimeError):
@@ -96,6 +101,7 @@ def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path
         c = Path(tmp) / "loop.c"
         c.write_text(source)
         so = Path(tmp) / "loop.so"
+        COUNTS["libraries"] += 1
         shown = PhaseProgress("compiling the loop", progress=progress)
         what = f"{len(source) / 1e3:.0f} kB of generated C with {Path(cc).name}"
         proc = subprocess.Popen([cc, *C_FLAGS, "-o", str(so), str(c), "-lm"],
@@ -140,7 +146,8 @@ class _Functions:
     def __init__(self, plan, c_source, py_source, prefer_c=True, progress=None):
         self.names = [f["name"] for f in plan["functions"]]
         self.size = {f["name"]: len(f["outputs"]) for f in plan["functions"]}
-        self.z = np.zeros(plan["num_inputs"])
+        # z = [t, x, kept blocks' inputs..., run-time parameters...]
+        self.z = np.zeros(plan["num_inputs"] + plan.get("num_parameters", 0))
         self.g = np.zeros(1)
         self.y = {n: np.zeros(max(1, s)) for n, s in self.size.items()}
         self.kind = "python"

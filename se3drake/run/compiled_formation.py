@@ -49,7 +49,7 @@ from se3drake.blocks.sample_and_hold import SampleAndHoldDelay
 from se3drake.core.progress import PhaseProgress
 from se3drake.loops.formation_loop import FormationLoop, as_vehicle, fresh_reference
 from se3drake.loops.formation_members import add_member, describe, member_key
-from se3drake.run.compiled import _load_or_trace
+from se3drake.run.compiled import _load_or_trace, _reference
 from se3drake.run.compiled_build import CompileError
 from se3drake.run.member_schedule import (
     Layout,
@@ -190,8 +190,11 @@ def _programs(vehicles, law, make_reference, ref_key, held, prefer_c, progress):
         if ref_key is not None and " at 0x" not in p.key + ref_key:
             key = f"formation member\n{p.key}\nreference: {ref_key}"
         make = _member_make(vehicles[p.first], law, p.first, make_reference, held)
-        p.plan, p.fns, p.blocks, p.diagram, p.timings = _load_or_trace(
-            make, key, expose, prefer_c, progress)
+        # A member's numbers stay constants of its program (no run-time parameters:
+        # members with other numbers have another key, so another program).
+        p.blocks, p.diagram, _ = _reference(make)
+        p.plan, p.fns, p.timings = _load_or_trace(p.diagram, [], key, expose, prefer_c,
+                                                  progress)
         p.addresses = function_addresses(p.fns)
         for k, owner in enumerate(p.plan["state_owner"]):
             name = p.plan["system_names"][owner] if owner >= 0 else ""

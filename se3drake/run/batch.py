@@ -86,6 +86,7 @@ class Outcome:
     diverged_at: Optional[float] = None
     divergence_error: Optional[float] = None
     watch_steps: int = 0
+    rows: int = 0
     min_step: float = math.nan
 
 
@@ -237,7 +238,7 @@ class CompiledIntegrator:
         t = float(st[0])
         x = self._x.copy()
         out = Outcome(code=int(code), t=t, x=x, steps=int(st[2]), logs=logs,
-                      watch_steps=int(st[3]))
+                      watch_steps=int(st[3]), rows=rows)
         if not math.isnan(st[8]):
             out.diverged_at, out.divergence_error = float(st[8]), float(st[9])
         if code == FAILED:

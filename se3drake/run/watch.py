@@ -44,6 +44,12 @@ from se3drake.core.progress import PROGRESS_AFTER_S
 CHECK_EVERY = 64
 
 
+#: the stops of :meth:`RunWatch.message` (the compiled integrator's return codes,
+#: :mod:`se3drake.run.batch_c`).
+POSITION_NOT_FINITE, DIVERGED, WALL, STEPS, LOG_MEMORY = 3, 4, 5, 6, 7
+WATCH_CODES = (POSITION_NOT_FINITE, DIVERGED, WALL, STEPS, LOG_MEMORY)
+
+
 
 
 def log_sinks(system):
@@ -89,7 +95,7 @@ class RunWatch:
         if target is None or callable(target):
             self.target_at = target
         else:
-            fixed = np.asarray(target, dtype=float)
+            fixed = self._constant_target = np.asarray(target, dtype=float)
             self.target_at = lambda t: fixed
         self.target = self.target_at
         if position is not None and self.target is not None and x0 is not None:
@@ -160,42 +166,84 @@ class RunWatch:
         if self.position is not None and self.status == "completed":
             x = np.asarray(self.position(context), dtype=float)
             if not np.all(np.isfinite(x)):
-                return self._stop("diverged", f"the position stopped being finite at "
-                                  f"t = {t:.6g} s", t)
+                return self._stop(*self.message(POSITION_NOT_FINITE, t))
             if self.target is not None:
                 e = float(np.linalg.norm(x - self.target_at(t)))
                 if e > self.bound and self.diverged_at is None:
                     self.diverged_at = t
-                    why = (f"the position error reached {e:.4g} m at t = {t:.6g} s, past "
-                           f"the divergence bound {self.bound:.4g} m (divergence_factor x "
-                           "the initial distance)")
                     if self.stop_on_divergence:
-                        return self._stop("diverged", why, t)
-                    self.reason = why
+                        return self._stop(*self.message(DIVERGED, t, error=e))
+                    self.reason = self.message(DIVERGED, t, error=e)[1]
         if wall > self.max_wall_time:
-            return self._stop("stopped", f"the wall-clock budget of {self.max_wall_time:g} s "
-                              f"ran out at t = {t:.6g} s of {self.duration:g} s "
-                              f"({self.steps} steps)", t, budget=True)
+            return self._stop(*self.message(WALL, t))
         if self.steps >= self.max_steps:
-            return self._stop("stopped", f"the step budget of {self.max_steps} steps ran "
-                              f"out at t = {t:.6g} s of {self.duration:g} s", t, budget=True)
+            return self._stop(*self.message(STEPS, t))
         if self._log_probe is not None:
             rows = self.log_rows(context)
             if rows * self.log_row_bytes > self.max_log_memory:
-                return self._stop(
-                    "stopped", f"the log-memory budget of {format_bytes(self.max_log_memory)} "
-                    f"({self.log_budget_source} = {self.max_log_memory:.0f} bytes) ran out at "
-                    f"t = {t:.6g} s of "
-                    f"{self.duration:g} s: {rows} rows of {self.log_row_bytes} bytes logged "
-                    f"in {self.steps} steps; raise SE3DRAKE_MAX_LOG_MEMORY (bytes; "
-                    "simulation.max_log_memory sets it per scenario) or log less often "
-                    "(simulation.log_period > 0)", t, budget=True)
+                return self._stop(*self.message(LOG_MEMORY, t, rows=rows))
         self.show(t, wall)
         return None
 
+    def message(self, code, t, error=None, rows=None):
+        """``(status, reason, t, budget)`` of a stop: ``code`` one of
+        :data:`POSITION_NOT_FINITE`, :data:`DIVERGED` (``error``: the position error),
+        :data:`WALL`, :data:`STEPS`, :data:`LOG_MEMORY` (``rows`` logged), at time ``t``
+        (what :meth:`check` says, and the compiled integrator's stops,
+        :meth:`apply`)."""
+        if code == POSITION_NOT_FINITE:
+            return "diverged", f"the position stopped being finite at t = {t:.6g} s", t, False
+        if code == DIVERGED:
+            return ("diverged", f"the position error reached {error:.4g} m at t = {t:.6g} s, "
+                    f"past the divergence bound {self.bound:.4g} m (divergence_factor x the "
+                    "initial distance)", t, False)
+        if code == WALL:
+            return ("stopped", f"the wall-clock budget of {self.max_wall_time:g} s ran out at "
+                    f"t = {t:.6g} s of {self.duration:g} s ({self.steps} steps)", t, True)
+        if code == STEPS:
+            return ("stopped", f"the step budget of {self.max_steps} steps ran out at "
+                    f"t = {t:.6g} s of {self.duration:g} s", t, True)
+        if code == LOG_MEMORY:
+            return ("stopped", f"the log-memory budget of {format_bytes(self.max_log_memory)} "
+                    f"({self.log_budget_source} = {self.max_log_memory:.0f} bytes) ran out at "
+                    f"t = {t:.6g} s of {self.duration:g} s: {rows} rows of "
+                    f"{self.log_row_bytes} bytes logged in {self.steps} steps; raise "
+                    "SE3DRAKE_MAX_LOG_MEMORY (bytes; simulation.max_log_memory sets it per "
+                    "scenario) or log less often (simulation.log_period > 0)", t, True)
+        raise ValueError(f"no watch stop has code {code!r}")
+
+    def apply(self, outcome):
+        """Take the watch's part of a compiled-integrator run
+        (:class:`se3drake.run.batch.Outcome`): its steps, the divergence it flagged, and
+        the stop it made (the same status and message as :meth:`check` on the Drake
+        path); True when the run stopped on the watch."""
+        self.steps = outcome.watch_steps
+        if outcome.diverged_at is not None and self.diverged_at is None:
+            self.diverged_at = outcome.diverged_at
+            if outcome.code != DIVERGED:
+                self.reason = self.message(DIVERGED, outcome.diverged_at,
+                                           error=outcome.divergence_error)[1]
+        if outcome.code in WATCH_CODES:
+            err = outcome.divergence_error if outcome.code == DIVERGED else None
+            self._stop(*self.message(outcome.code, outcome.t, error=err,
+                                     rows=outcome.rows))
+            return True
+        return False
+
+    def settings(self):
+        """The watch's numbers for the compiled integrator
+        (:meth:`se3drake.run.batch.CompiledIntegrator.run` keywords)."""
+        constant = getattr(self, "_constant_target", None)
+        return dict(position=self.position is not None,
+                    target=constant, bound=self.bound,
+                    stop_on_divergence=self.stop_on_divergence,
+                    max_wall_time=self.max_wall_time,
+                    watch_max_steps=None if self.max_steps == np.inf else self.max_steps,
+                    max_log_memory=self.max_log_memory)
+
     def _stop(self, status, reason, t, budget=False):
         self.status, self.reason, self.budget = status, reason, budget
-        return self._terminate(reason)
+        return self._terminate(reason) if hasattr(self, "_terminate") else None
 
     def show(self, t, wall, final=False):
         if self.progress is False:

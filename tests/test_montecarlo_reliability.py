@@ -307,7 +307,8 @@ def _interrupt(tmp_path, group: bool):
     out = tmp_path / "mc"
     p = subprocess.Popen([sys.executable, "-m", "se3drake", "montecarlo", str(SHORT),
                           "--samples", "40", "--workers", "2", "--oversubscribe",
-                          "--duration", "200", "--progress", "--out", str(out)],
+                          "--duration", "200", "--progress", "--out", str(out),
+                          "--stepper", "drake"],  # samples long enough to interrupt
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
                          start_new_session=True)
     err = bytearray()

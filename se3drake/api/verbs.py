@@ -300,7 +300,8 @@ def monte_carlo(scenario, samples: int, *, seed: int = 0, workers: Optional[int]
                 velocity_range: Optional[float] = None, rate_range: Optional[float] = None,
                 backend: Optional[str] = None, max_wall_time: Optional[float] = None,
                 progress: Optional[bool] = None,
-                compare_unwinding: bool = False) -> MonteCarloResult:
+                compare_unwinding: bool = False,
+                stepper: Optional[str] = None) -> MonteCarloResult:
     """Almost-global stability by Monte Carlo (``se3drake montecarlo``): ``samples``
     random initial states (x in target +- position_range per axis, v, Omega likewise),
     ``workers`` processes (1: in-process; None: the CPUs)."""
@@ -310,7 +311,7 @@ def monte_carlo(scenario, samples: int, *, seed: int = 0, workers: Optional[int]
                                         ("rate_range", rate_range)) if v is not None}
     res = run_montecarlo(sc, int(samples), int(seed), workers=workers, duration=duration,
                          backend=backend, max_wall_time=max_wall_time, progress=progress,
-                         scenario_file=path, partial=True, **ranges)
+                         scenario_file=path, partial=True, stepper=stepper, **ranges)
     unw = None
     if compare_unwinding and res["status"] == "completed":
         unw = unwinding_comparison(sc)
@@ -322,7 +323,8 @@ def robustness(scenario, samples: int, *, seed: int = 0, vary=None,
                spec: Optional[RobustnessSpec] = None, workers: Optional[int] = 1,
                duration: Optional[float] = None, random_attitude: bool = False,
                backend: Optional[str] = None, max_wall_time: Optional[float] = None,
-               progress: Optional[bool] = None) -> RobustnessResult:
+               progress: Optional[bool] = None,
+               stepper: Optional[str] = None) -> RobustnessResult:
     """Convergence over sampled mass, inertia, wind, drag and gyro bias (``se3drake
     robustness``).  The ranges: ``spec``, else the file's ``robustness:`` key, each
     overridden by ``vary`` (``["mass_scale=0.8,1.2", "wind_speed=off"]``)."""
@@ -338,7 +340,7 @@ def robustness(scenario, samples: int, *, seed: int = 0, vary=None,
     res = run_robustness(sc, spec, int(samples), int(seed), workers=workers,
                          duration=duration, random_attitude=random_attitude,
                          max_wall_time=max_wall_time, partial=True, progress=progress,
-                         scenario_file=path)
+                         scenario_file=path, stepper=stepper)
     return RobustnessResult(res, sc, spec)
 
 

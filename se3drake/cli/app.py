@@ -23,6 +23,7 @@ import os
 import sys
 
 from se3drake.cli.messages import say as _say
+from se3drake.cli.robustness_options import STEPPER_HELP
 from se3drake.cli.robustness_options import add_parser as _robustness_parser
 from se3drake.core.errors import (
     EXIT_INPUT,
@@ -38,6 +39,11 @@ def _backend_option(parser):
                         help="compiled: the loop's continuous part as one generated, "
                         "compiled block (fast); diagram: every block a Python LeafSystem "
                         "(default: the scenario's simulation.backend, compiled unless set)")
+
+
+def _stepper_option(parser):
+    parser.add_argument("--stepper", choices=("compiled", "drake"), default=None,
+                        help=STEPPER_HELP)
 
 
 def _common(parser, out=None, budget=False):
@@ -217,6 +223,7 @@ def _parser():
                     "near eta = -1 (quaternion loops)")
     mc.add_argument("--progress", action="store_true", help="always show progress")
     _backend_option(mc)
+    _stepper_option(mc)
     mc.set_defaults(func="_cmd_montecarlo")
 
     _robustness_parser(sub, _common)

@@ -173,7 +173,10 @@ def main(args) -> int:
     res = run_montecarlo(sc, samples, seed, workers=workers, duration=duration, **ranges,
                          progress=True if getattr(args, "progress", False) else None,
                          scenario_file=args.scenario, max_wall_time=max_wall_time,
-                         partial=True)
+                         partial=True, stepper=getattr(args, "stepper", None))
+    if res.get("stepper_note"):
+        _say(f"the compiled integrator does not take this loop ({res['stepper_note']}): "
+             "Drake's Simulator stepped the samples")
     unw = None
     if compare_unwinding and res["status"] == "completed":
         try:

@@ -128,7 +128,10 @@ def main(args) -> int:
                          random_attitude=bool(getattr(args, "random_attitude", False)),
                          max_wall_time=max_wall_time, partial=True,
                          progress=True if getattr(args, "progress", False) else None,
-                         scenario_file=args.scenario)
+                         scenario_file=args.scenario, stepper=getattr(args, "stepper", None))
+    if res.get("stepper_note"):
+        _say(f"the compiled integrator does not take this loop ({res['stepper_note']}): "
+             "Drake's Simulator stepped the samples")
     paths = write_report(res, out, sc, spec)
     shown = {k: res.get(k) for k in SHOWN}
     shown["failures"] = len(res["failures"])

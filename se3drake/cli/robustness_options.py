@@ -4,6 +4,13 @@ building the command line loads no study.
 """
 
 
+
+#: the --stepper option's help (montecarlo, robustness, simulate).
+STEPPER_HELP = ("compiled (default): the compiled integrator, Drake's runge_kutta3 steps "
+                "and states bit for bit in C, no Python per step; drake: Drake's "
+                "Simulator (a loop the compiled integrator does not take runs there "
+                "anyway, and the summary's stepper_note says why)")
+
 def add_parser(subparsers, common):
     """Register ``robustness`` on ``subparsers``; ``common(parser, out=..., budget=True)``
     adds the options every verb shares (:func:`se3drake.cli.app._common`: ``--debug``,
@@ -37,5 +44,7 @@ def add_parser(subparsers, common):
     p.add_argument("--progress", action="store_true", help="always show progress")
     p.add_argument("--backend", choices=("compiled", "diagram"), default=None,
                    help="compiled (default: the scenario's simulation.backend) or diagram")
+    p.add_argument("--stepper", choices=("compiled", "drake"), default=None,
+                   help=STEPPER_HELP)
     p.set_defaults(func="_cmd_robustness")
     return p

@@ -43,6 +43,18 @@ COMPLETED, FAILED, MIN_STEP, POSITION_NOT_FINITE, DIVERGED, WALL, STEPS, LOG_MEM
 #: the integrators the compiled integrator reproduces.
 INTEGRATORS = ("runge_kutta3",)
 
+#: who steps a compiled loop: the compiled integrator (the default) or Drake's Simulator
+#: (``--stepper drake``: the path every loop can take).
+STEPPERS = ("compiled", "drake")
+
+
+def check_stepper(stepper: Optional[str]) -> str:
+    """``stepper`` checked (None: ``compiled``)."""
+    stepper = "compiled" if stepper is None else stepper
+    if stepper not in STEPPERS:
+        raise ValueError(f"stepper must be one of {', '.join(STEPPERS)}, got {stepper!r}")
+    return stepper
+
 
 def unsupported(loop, simulation) -> Optional[str]:
     """Why ``loop`` (a CompiledLoop) with ``simulation`` (its settings) cannot run on the

@@ -128,6 +128,7 @@ from tqdm import tqdm
 
 from se3drake.blocks.control.attitude_stabilizer import QuaternionPD
 from se3drake.core.limits import limit
+from se3drake.run.batch import check_stepper
 from se3drake.run.simulate import check_backend
 from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario, validate
 from se3drake.studies.montecarlo_runner import (
@@ -170,15 +171,17 @@ _BUILDS = 0
 _MAX_CACHED = 8
 
 
-def _runner(scenario_yaml: str, duration: float, max_steps: int):
+def _runner(scenario_yaml: str, duration: float, max_steps: int,
+            stepper: Optional[str] = None):
     global _BUILDS
-    key = (threading.get_ident(), scenario_yaml, float(duration), int(max_steps))
+    key = (threading.get_ident(), scenario_yaml, float(duration), int(max_steps), stepper)
     r = _RUNNERS.get(key)
     if r is not None:
         return r, False
     if len(_RUNNERS) >= _MAX_CACHED:
         _RUNNERS.pop(next(iter(_RUNNERS)))
-    r = SampleRunner(load_scenario(data=scenario_yaml), duration, max_steps)
+    r = SampleRunner(load_scenario(data=scenario_yaml), duration, max_steps,
+                     stepper=stepper)
     _RUNNERS[key] = r
     _BUILDS += 1
     return r, True
@@ -231,7 +234,8 @@ def _base(scenario_yaml: str) -> Scenario:
 def simulate_chunk(scenario_yaml: str, duration: float, ics: List[Dict[str, Any]],
                    max_steps: int = MAX_STEPS,
                    max_wall_time: Optional[float] = None,
-                   setup: Optional[SampleSetup] = None) -> Dict[str, Any]:
+                   setup: Optional[SampleSetup] = None,
+                   stepper: Optional[str] = None) -> Dict[str, Any]:
     """Run a chunk of samples in this process: the unit of work sent to an executor.
 
     Builds the scenario's diagram on this process's first call (then reuses it) and
@@ -241,10 +245,12 @@ def simulate_chunk(scenario_yaml: str, duration: float, ics: List[Dict[str, Any]
     (a :class:`SampleSetup`) each sample runs ``setup.scenario(base, sample)``, on
     this process's cached runner of that scenario, and its record is
     ``setup.record(...)``; ``built`` counts the diagrams built for the chunk.
+    ``stepper``: ``compiled`` (default) or ``drake`` (:mod:`se3drake.run.batch`); the
+    result's ``stepper`` says which ran, ``stepper_note`` why not the compiled one.
     """
     before = rss_mb()
     if setup is None:
-        runner, built = _runner(scenario_yaml, duration, max_steps)
+        runner, built = _runner(scenario_yaml, duration, max_steps, stepper)
     else:
         base, built = _base(scenario_yaml), 0
     rss = [(time.time(), rss_mb())]
@@ -255,7 +261,7 @@ def simulate_chunk(scenario_yaml: str, duration: float, ics: List[Dict[str, Any]
         else:
             t0 = time.perf_counter()
             text = dump_scenario(setup.scenario(base, ic))
-            runner, new = _runner(text, duration, max_steps)
+            runner, new = _runner(text, duration, max_steps, stepper)
             build_s = time.perf_counter() - t0
             built += int(new)
             rec = setup.record(runner.simulate(ic, keep_trajectory=setup.keep_trajectory,
@@ -264,7 +270,10 @@ def simulate_chunk(scenario_yaml: str, duration: float, ics: List[Dict[str, Any]
         rec["rss_mb"] = rss_mb()
         rss.append((time.time(), rec["rss_mb"]))
         results.append(rec)
+    ran = runner if ics else None
     return {"pid": os.getpid(), "host": socket.gethostname(), "built": built,
+            "stepper": getattr(ran, "stepper", None),
+            "stepper_note": getattr(ran, "stepper_note", None),
             "rss_mb_before_build": before if built else None, "rss": rss,
             "results": results}
 
@@ -308,6 +317,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
                    partial: bool = False, sample_chunk: Optional[int] = None,
                    setup: Optional[SampleSetup] = None,
                    max_tasks_per_child: Optional[int] = None,
+                   stepper: Optional[str] = None,
                    ) -> Dict[str, Any]:
     """Monte Carlo test of a scenario's almost-global stability (see the module doc).
 
@@ -341,11 +351,16 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
         max_tasks_per_child: replace a worker of the pool created here after this many
             tasks (``ProcessPoolExecutor``'s option, which starts the workers with
             ``spawn``): bounds the memory of studies that build a diagram per sample.
+        stepper: ``compiled`` (default: the compiled integrator, Drake's steps and states
+            bit for bit, :mod:`se3drake.run.batch`) or ``drake`` (Drake's Simulator); a
+            loop the compiled integrator does not take runs on Drake's, and the result's
+            ``stepper_note`` says why.
     Returns:
         The dict written to ``montecarlo.json`` (see
         :func:`se3drake.reports.montecarlo_report.write_report`).
     """
     stream = sys.stderr if stream is None else stream   # resolved per call
+    stepper = check_stepper(stepper)
     if backend is not None:
         scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(
             scenario.simulation, backend=check_backend(backend)))
@@ -409,7 +424,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
         try:
             if serial:
                 for ch in tasks:
-                    take(simulate_chunk(text, T, ch, max_steps, budget, setup), ch)
+                    take(simulate_chunk(text, T, ch, max_steps, budget, setup, stepper), ch)
             else:
                 own = executor is None
                 extra = ({} if max_tasks_per_child is None
@@ -427,7 +442,7 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
                         if ch is None:
                             return
                         pending[ex.submit(simulate_chunk, text, T, ch, max_steps,
-                                          budget, setup)] = ch
+                                          budget, setup, stepper)] = ch
                 try:
                     fill()
                     while pending:
@@ -527,6 +542,12 @@ def run_montecarlo(scenario: Scenario, samples: int, seed: int = 0, *, executor=
         "accuracy": scenario.simulation.accuracy,
         "max_step_s": scenario.simulation.max_step,
         "backend": scenario.simulation.backend,
+        # who stepped the samples: the compiled integrator, Drake's Simulator, or both
+        # (a study whose samples are different loops), and why not the compiled one
+        "stepper": " and ".join(sorted({o["stepper"] for o in outputs if o["stepper"]}))
+        or None,
+        "stepper_note": next((o["stepper_note"] for o in outputs if o["stepper_note"]),
+                             None),
         "max_wall_time_s": budget if math.isfinite(budget) else None,
         "divergence_factor": scenario.simulation.divergence_factor,
         "position_range_m": position_range,

@@ -63,6 +63,13 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from se3drake.core.geometry import quat_to_rotation, rotation_angle
+from se3drake.run.batch import (
+    STATE_NOT_FINITE,
+    STEP_BUDGET,
+    CompiledIntegrator,
+    check_stepper,
+    unsupported,
+)
 from se3drake.run.simulate import LoopRunner, configure_simulator
 from se3drake.run.summary import SETTLING_RADIUS, _hovers, settling_time
 from se3drake.run.watch import RunWatch
@@ -148,7 +155,7 @@ class SampleRunner:
 
     def __init__(self, scenario: Scenario, duration: Optional[float] = None,
                  max_steps: int = MAX_STEPS, backend: Optional[str] = None,
-                 max_wall_time: Optional[float] = None):
+                 max_wall_time: Optional[float] = None, stepper: Optional[str] = None):
         validate(scenario)
         self.scenario = scenario
         self.duration = float(scenario.simulation.duration if duration is None else duration)
@@ -187,6 +194,24 @@ class SampleRunner:
         self._om = slice(6 + na, 9 + na)
         # Pristine time, state and parameters of every block (filters, noise sources...).
         self._context0 = self.context.Clone()
+        #: the AdvanceTo boundaries of a sample (as ``simulate.run``'s chunks).
+        self.boundaries = [self.duration * k / CHUNKS for k in range(1, CHUNKS + 1)]
+        #: ``compiled`` (the C integrator, :mod:`se3drake.run.batch`) or ``drake``
+        #: (Drake's Simulator); :attr:`stepper_note` says why a compiled request fell
+        #: back to Drake's.
+        self.stepper, self.stepper_note = "drake", None
+        self.fast = None
+        if check_stepper(stepper) == "compiled":
+            why = ("the backend is the diagram" if self.backend != "compiled" else
+                   unsupported(self.loop, scenario.simulation))
+            if why is None and self.moving:
+                why = "the reference moves (the divergence check reads x_d(t) in Python)"
+            if why is None:
+                self.fast = CompiledIntegrator(self.loop, scenario.simulation,
+                                               self.runner.loggers)
+                self.stepper = "compiled"
+            else:
+                self.stepper_note = why
 
     def reset(self, ic: Dict[str, Any], native_state):
         """Put the simulator back at t = 0 with the plant at ``native_state``."""
@@ -235,23 +260,12 @@ class SampleRunner:
                                        else max_wall_time),
                         progress=False)
 
-    # a diverged sample's last states may be huge or not finite: its record says so,
-    # without numpy's RuntimeWarnings on the way (the blocks compute quietly already)
-    @np.errstate(all="ignore")
-    def simulate(self, ic: Dict[str, Any], keep_trajectory=False,
-                 max_wall_time: Optional[float] = None) -> Dict[str, Any]:
-        """Run one sample (an initial-condition dict); return its record.
-
-        ``max_wall_time`` overrides the runner's wall-clock budget for this sample.
-        A KeyboardInterrupt is not a result: it propagates."""
-        wall0 = time.perf_counter()
-        native = self.plant.make_state(ic["position"], ic["velocity"],
-                                       _native_attitude(ic, self.plant.representation),
-                                       ic["angular_velocity"])
+    def _run_drake(self, ic, native, max_wall_time):
+        """One sample on Drake's Simulator: (t, S, t_end, steps, error, status, why)."""
         # The previous sample's monitor must not judge this sample's Initialize().
         self.simulator.clear_monitor()
         self.reset(ic, native)
-        err0, eta0 = self._reference_error(native)
+        self._initial_error = self._reference_error(native)
         error = None
         status, why = "completed", None
         T = self.duration
@@ -283,11 +297,71 @@ class SampleRunner:
         elif watch.stopped:
             status, why = watch.status, watch.reason
         log = self.runner.loggers["state"].FindLog(self.context)
-        t = np.array(log.sample_times())
-        S = np.array(log.data()).T
+        return (np.array(log.sample_times()), np.array(log.data()).T,
+                float(self.context.get_time()), int(integ.get_num_steps_taken()),
+                error, status, why)
+
+    def _start(self, ic, native):
+        """The context at t = 0 with this sample's initial state (what :meth:`reset`
+        does, without the Simulator): the compiled integrator's start."""
+        self.context.SetTimeStateAndParametersFrom(self._context0)
+        self.runner.initialize(self.context, dataclasses.replace(
+            self.scenario, initial=initial_condition(ic, self.plant.representation)))
+        if not np.array_equal(self.runner.plant_state(self.context), native):
+            raise AssertionError("initialize_context set a different plant state")
+
+    def _run_compiled(self, ic, native, max_wall_time):
+        """One sample on the compiled integrator: what :meth:`_run_drake` returns, the
+        same steps and states (:mod:`se3drake.run.batch`)."""
+        x0 = self.loop.system.GetMyContextFromRoot(self.context) \
+            .get_continuous_state_vector().CopyToVector()
+        watch = self._watch(ic, max_wall_time)
+        # the goal does not move here (a moving one keeps Drake's Simulator): x_d = xbar
+        settings = dict(watch.settings(), target=self.xbar)
+        out = self.fast.run(x0, self.boundaries, boundary_max_steps=self.max_steps,
+                            **settings)
+        error, status, why = None, "completed", None
+        if out.error is not None:
+            error = f"{type(out.error).__name__}: {out.error}"
+        elif out.code == STEP_BUDGET:
+            error = (f"RuntimeError: step budget exceeded: {out.steps} integrator steps > "
+                     f"{self.max_steps} by t = {out.t:.6g} s")
+        elif out.code == STATE_NOT_FINITE:
+            status, why = "diverged", f"the state stopped being finite at t = {out.t:.6g} s"
+        elif watch.apply(out):
+            status, why = watch.status, watch.reason
+        if error is not None:
+            status, why = "raised", None
+        t, S = out.logs["state"]
+        return t, S, out.t, out.steps, error, status, why
+
+    # a diverged sample's last states may be huge or not finite: its record says so,
+    # without numpy's RuntimeWarnings on the way (the blocks compute quietly already)
+    @np.errstate(all="ignore")
+    def simulate(self, ic: Dict[str, Any], keep_trajectory=False,
+                 max_wall_time: Optional[float] = None) -> Dict[str, Any]:
+        """Run one sample (an initial-condition dict); return its record.
+
+        ``max_wall_time`` overrides the runner's wall-clock budget for this sample.
+        A KeyboardInterrupt is not a result: it propagates."""
+        wall0 = time.perf_counter()
+        native = self.plant.make_state(ic["position"], ic["velocity"],
+                                       _native_attitude(ic, self.plant.representation),
+                                       ic["angular_velocity"])
+        T = self.duration
+        if self.fast is not None:
+            self._start(ic, native)
+            err0, eta0 = self._reference_error(native)
+            t, S, t_end, steps, error, status, why = self._run_compiled(ic, native,
+                                                                        max_wall_time)
+        else:
+            # (Drake's path initialises in _run_drake; the reference error at t = 0 is
+            # read after it, as before)
+            t, S, t_end, steps, error, status, why = self._run_drake(ic, native,
+                                                                     max_wall_time)
+            err0, eta0 = self._initial_error
         rec: Dict[str, Any] = {"index": int(ic["index"]), "error": error,
-                               "t_end_s": float(self.context.get_time()),
-                               "steps": int(integ.get_num_steps_taken())}
+                               "t_end_s": t_end, "steps": steps}
         if len(t) == 0:
             S = native.reshape(1, -1)
             t = np.zeros(1)

@@ -466,6 +466,7 @@ def summarize(res: Dict[str, Any], setup: RobustnessSetup, scenario: Scenario
         "failures": res["failures"],
         "workers": res["workers"], "executor": res["executor"],
         "chunksize": res["chunksize"], "backend": res["backend"],
+        "stepper": res.get("stepper"), "stepper_note": res.get("stepper_note"),
         "integrator": res["integrator"], "accuracy": res["accuracy"],
         "max_step_s": res["max_step_s"], "max_wall_time_s": res["max_wall_time_s"],
         "wall_time_s": res["wall_time_s"],
@@ -492,7 +493,8 @@ def run_robustness(scenario: Scenario, spec: RobustnessSpec, samples: int, seed:
                    scenario_file: Optional[str] = None,
                    initial_conditions: Optional[List[Dict[str, Any]]] = None,
                    chunksize: Optional[int] = None, mp_context=None,
-                   sample_chunk: Optional[int] = None) -> Dict[str, Any]:
+                   sample_chunk: Optional[int] = None,
+                   stepper: Optional[str] = None) -> Dict[str, Any]:
     """Run the study (module doc) and return ``robustness.json``'s dict.
 
     ``initial_conditions``: explicit samples (each with ``index``, an initial state
@@ -520,7 +522,7 @@ def run_robustness(scenario: Scenario, spec: RobustnessSpec, samples: int, seed:
                          scenario_file=scenario_file, initial_conditions=initial_conditions,
                          max_wall_time=max_wall_time, partial=partial, setup=setup,
                          max_tasks_per_child=recycle, mp_context=mp_context,
-                         sample_chunk=sample_chunk)
+                         sample_chunk=sample_chunk, stepper=stepper)
     out = summarize(res, setup, scenario)
     out["max_tasks_per_child"] = recycle
     return out

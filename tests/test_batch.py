@@ -125,3 +125,20 @@ def test_a_loop_it_does_not_take_runs_on_drakes_simulator_and_says_why():
     assert r.stepper == "drake" and "radau3" in r.stepper_note
     with pytest.raises(ValueError, match="stepper must be one of"):
         batch.check_stepper("euler")
+
+
+def test_a_robustness_sweep_runs_one_loop_and_gives_drakes_results():
+    """Mass and inertia varied: the compiled stepper builds the loop once and moves its
+    run-time parameters per sample (SampleRunner.retarget); every number of the study
+    is the one of a loop built per sample and stepped by Drake."""
+    from se3drake.scenarios.robustness import RobustnessSpec, with_overrides
+    from se3drake.studies.robustness import run_robustness
+    sc = load_scenario(ROOT / "diagrams" / "thesis" / "fig5_2_rotation_upside_down.yaml")
+    spec = with_overrides(RobustnessSpec(), ["mass_scale=0.9,1.1", "inertia_scale=0.8,1.2"])
+    a, b = (run_robustness(sc, spec, 6, 0, workers=1, duration=4.0, progress=False,
+                           stepper=s) for s in ("drake", "compiled"))
+    assert (a["stepper"], b["stepper"]) == ("drake", "compiled")
+    assert a["diagrams_built"] == 6 and b["diagrams_built"] == 1
+    for key in ("final_error_m", "max_error_m", "settling_time_s", "worst", "by_parameter",
+                "envelope", "sample_status", "converged"):
+        assert a[key] == b[key], key

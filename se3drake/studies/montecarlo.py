@@ -164,6 +164,11 @@ _RUNNERS: Dict[tuple, SampleRunner] = {}
 REPLAYS = "failures/"
 
 
+#: the last runner of each (thread, stepper) of :func:`simulate_chunk`: it takes the next
+#: sample that differs only in run-time parameters (:meth:`SampleRunner.retarget`).
+_LAST: Dict[tuple, SampleRunner] = {}
+
+
 #: Diagrams built by this process (for the memory test and the report).
 _BUILDS = 0
 
@@ -260,8 +265,19 @@ def simulate_chunk(scenario_yaml: str, duration: float, ics: List[Dict[str, Any]
             rec = runner.simulate(ic, max_wall_time=max_wall_time)
         else:
             t0 = time.perf_counter()
-            text = dump_scenario(setup.scenario(base, ic))
-            runner, new = _runner(text, duration, max_steps, stepper)
+            sc = setup.scenario(base, ic)
+            # the last runner of this setup takes the sample when only run-time
+            # parameters differ (one loop, no build); else the sample's own runner
+            slot = (threading.get_ident(), stepper)
+            last = _LAST.get(slot)
+            if last is not None and last.duration == float(duration) and \
+                    last.max_steps == int(max_steps) and last.retarget(sc):
+                runner, new = last, False
+            else:
+                runner, new = _runner(dump_scenario(sc), duration, max_steps, stepper)
+                if runner.retargeted and not runner.retarget(sc):  # (its own values back)
+                    raise AssertionError("a runner does not take its own scenario back")
+                _LAST[slot] = runner
             build_s = time.perf_counter() - t0
             built += int(new)
             rec = setup.record(runner.simulate(ic, keep_trajectory=setup.keep_trajectory,

@@ -63,6 +63,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from se3drake.core.geometry import quat_to_rotation, rotation_angle
+from se3drake.core.parameters import without_runtime_values
 from se3drake.run.batch import (
     STATE_NOT_FINITE,
     STEP_BUDGET,
@@ -70,7 +71,8 @@ from se3drake.run.batch import (
     check_stepper,
     unsupported,
 )
-from se3drake.run.simulate import LoopRunner, configure_simulator
+from se3drake.run.compiled_params import ParameterError
+from se3drake.run.simulate import LoopRunner, build, configure_simulator, scenario_key
 from se3drake.run.summary import SETTLING_RADIUS, _hovers, settling_time
 from se3drake.run.watch import RunWatch
 from se3drake.scenarios.tracking import (
@@ -140,6 +142,21 @@ def initial_condition(ic: Dict[str, Any], representation: str) -> InitialConditi
 # --------------------------------------------------------------------------
 # One diagram, reset per sample
 # --------------------------------------------------------------------------
+def _structure(scenario: Scenario):
+    """What :func:`~se3drake.run.simulate.scenario_key` keys a compiled loop on, as a
+    comparable value (the scenario's dataclasses with the run-time values zeroed and the
+    name, description and initial state blank), without the YAML text: comparing two
+    costs microseconds, writing a key milliseconds; the text where a value does not
+    compare (an array)."""
+    s = without_runtime_values(scenario)
+    s.name, s.description, s.initial = "", "", InitialCondition()
+    try:
+        bool(s == s)
+        return s
+    except (ValueError, TypeError):
+        return scenario_key(scenario, "state")
+
+
 class SampleRunner:
     """A scenario's diagram and simulator, built once and reset for every sample.
 
@@ -176,19 +193,9 @@ class SampleRunner:
         self.reference_port = self.runner.output_port("extraction", "attitude_reference")
         self.extraction_context = self.reference_port.get_system().GetMyContextFromRoot(
             self.context)
-        # The goal the errors are measured to: x_d(t), the tracking error of ``se3drake
-        # simulate`` (a constant x_d = xbar without a moving reference: the target, or a
-        # !Hover reference's point, which the loop regulates to instead of target_position).
-        self.goal = target_function(scenario)
-        self.xbar = np.asarray(self.goal(0.0), dtype=float)
-        #: a moving reference: x_d(t) and the attitude reference R_d(t) change with time,
-        #: so the final errors are to x_d(T) and R_d(T) (no hover attitude to compare to).
-        self.moving = not _hovers(scenario)
-        self.Rbar = hover_attitude(scenario)
+        self._goals(scenario)
         self.quaternion = self.plant.representation == "quaternion"
         self.quaternion_reference = scenario.extraction.representation == "quaternion"
-        self.Qbar = (scenario.extraction.check().hover_quaternion(self.xbar)
-                     if scenario.extraction.representation == "quaternion" else None)
         na = self.plant.num_states - 9
         self._att = slice(6, 6 + na)
         self._om = slice(6 + na, 9 + na)
@@ -200,6 +207,8 @@ class SampleRunner:
         #: (Drake's Simulator); :attr:`stepper_note` says why a compiled request fell
         #: back to Drake's.
         self.stepper, self.stepper_note = "drake", None
+        #: :meth:`retarget` moved this runner to another scenario than it was built for.
+        self.retargeted = False
         self.fast = None
         if check_stepper(stepper) == "compiled":
             why = ("the backend is the diagram" if self.backend != "compiled" else
@@ -212,6 +221,46 @@ class SampleRunner:
                 self.stepper = "compiled"
             else:
                 self.stepper_note = why
+
+    def _goals(self, scenario):
+        # The goal the errors are measured to: x_d(t), the tracking error of ``se3drake
+        # simulate`` (a constant x_d = xbar without a moving reference: the target, or a
+        # !Hover reference's point, which the loop regulates to instead of target_position).
+        self.goal = target_function(scenario)
+        self.xbar = np.asarray(self.goal(0.0), dtype=float)
+        #: a moving reference: x_d(t) and the attitude reference R_d(t) change with time,
+        #: so the final errors are to x_d(T) and R_d(T) (no hover attitude to compare to).
+        self.moving = not _hovers(scenario)
+        self.Rbar = hover_attitude(scenario)
+        self.Qbar = (scenario.extraction.check().hover_quaternion(self.xbar)
+                     if scenario.extraction.representation == "quaternion" else None)
+
+    def retarget(self, scenario: Scenario) -> bool:
+        """Run ``scenario`` from now on, on this runner's compiled loop, when it is the
+        same loop with other run-time parameters (mass, inertia, gains, wind, drag: a
+        robustness sample); False, and nothing changed, when it is not: another
+        structure (:func:`~se3drake.run.simulate.scenario_key`, or an entry the code
+        holds as a constant), other run settings, or no compiled integrator here (Drake
+        blocks with state would keep the old values).  A sample of a retargeted runner
+        is the sample of a runner built for ``scenario``: the same code, the same
+        parameter values (computed by the blocks built for it), the same steps."""
+        if self.fast is None or scenario.simulation != self.scenario.simulation:
+            return False
+        if getattr(self, "_structure", None) is None:
+            self._structure = _structure(self.scenario)
+        if _structure(scenario) != self._structure:
+            return False
+        before = self.loop.system.parameter_vector()
+        try:
+            self.loop.set_parameters(build(scenario, log="state").diagram)
+            self._goals(scenario)
+        except ParameterError:
+            self.loop.system.set_parameter_vector(before)
+            self._goals(self.scenario)
+            return False
+        self.scenario = scenario
+        self.retargeted = True
+        return True
 
     def reset(self, ic: Dict[str, Any], native_state):
         """Put the simulator back at t = 0 with the plant at ``native_state``."""

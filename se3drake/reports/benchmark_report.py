@@ -29,7 +29,8 @@ from se3drake.reports.benchmark_findings import (
     _quasi_steady_remark,
 )
 from se3drake.scenarios.tracking import load_scenario
-from se3drake.studies import benchmark_backends
+from se3drake.reports.benchmark_steppers_report import steppers_markdown
+from se3drake.studies import benchmark_backends, benchmark_steppers
 from se3drake.studies.benchmark import (
     ACCURACIES,
     LAST_RUN,
@@ -374,6 +375,8 @@ def main(out=None, quick=False, force=False) -> int:
     L.append("")
     print("backends: compiled, diagram, fused ...", file=sys.stderr)
     L.extend(backends_markdown(benchmark_backends.run(quick)))
+    print("steppers: compiled integrator, Drake's Simulator ...", file=sys.stderr)
+    L.extend(steppers_markdown(benchmark_steppers.run(quick)))
     print(TABLE_HEADER)
     print(TABLE_RULE)
     results = []

@@ -408,7 +408,7 @@ def montecarlo_rates(quick=False) -> dict:
         for w in (1, 2):
             t0 = time.perf_counter()
             run_montecarlo(sc, n, seed=1, workers=w, duration=dur, progress=False,
-                           backend="compiled")
+                           backend="compiled", stepper="drake")
             rate[w] = 60.0 * n / (time.perf_counter() - t0)
         rates[name] = rate
     return {"samples": n, "duration_s": dur, "rates": rates}

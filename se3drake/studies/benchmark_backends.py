@@ -188,7 +188,8 @@ def tracing_costs(names=("fig5_2_rotation_upside_down", "fig5_7_filter_upright",
 
 def montecarlo_rows(quick=False) -> List[Dict[str, Any]]:
     """Monte Carlo runs of 20 s per minute on Figure 5.2's loop, per backend and number
-    of workers (the compiled loop is built or loaded once per worker)."""
+    of workers (the compiled loop is built or loaded once per worker), both stepped by
+    Drake's Simulator (the compiled integrator's rows: :mod:`benchmark_steppers`)."""
     sc = load_scenario(scenario_file("fig5_2_rotation_upside_down"))
     dur = 2.0 if quick else 20.0
     rows = []
@@ -196,7 +197,7 @@ def montecarlo_rows(quick=False) -> List[Dict[str, Any]]:
         for workers in ((1,) if quick else (1, 2)):
             t0 = time.perf_counter()
             res = run_montecarlo(sc, n, seed=1, workers=workers, duration=dur,
-                                 progress=False, backend=backend)
+                                 progress=False, backend=backend, stepper="drake")
             wall = time.perf_counter() - t0
             rows.append({"backend": backend, "workers": workers, "samples": n,
                          "duration_s": dur, "wall_s": wall,

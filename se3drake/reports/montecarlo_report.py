@@ -71,7 +71,7 @@ def write_failures(result: Dict[str, Any], out_dir, scenario: Scenario,
     reach the folder at its commit, which also removes the replay files of the tool's
     previous run there) or a folder path (each file written in place, atomically; no
     other file is removed).  ``setup``: the run's
-    :class:`~se3drake.studies.montecarlo.SampleSetup` (each file is then the sample's own
+    :class:`~se3drake.studies.montecarlo_sampling.SampleSetup` (each file is then the sample's own
     scenario).  Returns the final paths."""
     paths = []
     staged = isinstance(out_dir, OutputDir)

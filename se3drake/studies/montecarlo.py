@@ -142,8 +142,8 @@ from se3drake.studies.montecarlo_sampling import (
     DEFAULT_POSITION_RANGE,
     DEFAULT_RATE_RANGE,
     DEFAULT_VELOCITY_RANGE,
+    SampleSetup,
     _dist,
-    iter_initial_conditions,
     measured_against,
 )
 from se3drake.studies.workers import ignore_sigint as _ignore_sigint
@@ -190,37 +190,6 @@ def _runner(scenario_yaml: str, duration: float, max_steps: int,
     _RUNNERS[key] = r
     _BUILDS += 1
     return r, True
-
-
-class SampleSetup:
-    """What a study built on :func:`run_montecarlo` does per sample (module doc).
-
-    The base class is the Monte Carlo's own study: random initial states, the
-    scenario unchanged, the runner's record.  Subclasses override any of the
-    methods; instances are pickled to the workers with every task.
-    """
-    #: the study's name in the replay files' names and headers.
-    label = "Monte Carlo"
-    #: suffix of a replay scenario's name (``<scenario>_<suffix>_seedS_sampleK``).
-    name_suffix = "mc"
-    #: pass ``keep_trajectory=True`` to the runner (``record`` must drop it).
-    keep_trajectory = False
-
-    def draw(self, scenario: Scenario, samples: int, seed: int, chunk: int,
-             position_range=DEFAULT_POSITION_RANGE, velocity_range=DEFAULT_VELOCITY_RANGE,
-             rate_range=DEFAULT_RATE_RANGE) -> Iterator[List[Dict[str, Any]]]:
-        """The samples, lazily, in lists of at most ``chunk``; each dict has
-        ``index`` and the keys of an initial state (:func:`draw_initial_conditions`)."""
-        return iter_initial_conditions(scenario, samples, seed, position_range,
-                                       velocity_range, rate_range, chunk=chunk)
-
-    def scenario(self, base: Scenario, sample: Dict[str, Any]) -> Scenario:
-        """The scenario sample ``sample`` runs (``base`` must not be modified)."""
-        return base
-
-    def record(self, rec: Dict[str, Any], sample: Dict[str, Any]) -> Dict[str, Any]:
-        """The study's record of a sample from the runner's ``rec``."""
-        return rec
 
 
 #: base scenarios of the setup tasks, by YAML text (parsed once per process).

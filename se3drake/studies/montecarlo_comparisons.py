@@ -14,7 +14,7 @@ import numpy as np
 from se3drake.blocks.control.attitude_stabilizer import QuaternionPD
 from se3drake.core.geometry import quat_from_axis_angle, quat_multiply, quat_to_rotation
 from se3drake.scenarios.tracking import Scenario, dump_scenario, load_scenario, validate
-from se3drake.studies.montecarlo import SampleSetup
+from se3drake.studies.montecarlo_sampling import SampleSetup
 from se3drake.studies.montecarlo_runner import SampleRunner, initial_condition, rss_mb
 from se3drake.studies.montecarlo_sampling import _dist, draw_initial_conditions
 

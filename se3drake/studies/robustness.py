@@ -72,7 +72,7 @@ A sample and its classification (:meth:`RobustnessSetup.record`)
 
 The machinery is the Monte Carlo's
     :func:`run_robustness` is :func:`se3drake.studies.montecarlo.run_montecarlo` with a
-    :class:`~se3drake.studies.montecarlo.SampleSetup` (:class:`RobustnessSetup`): the same
+    :class:`~se3drake.studies.montecarlo_sampling.SampleSetup` (:class:`RobustnessSetup`): the same
     executors (a local ``ProcessPoolExecutor`` whose workers ignore SIGINT, or any
     ``concurrent.futures.Executor`` such as Dask's ``client.get_executor()``), lazy
     chunked draws, bounded submission, per-sample wall-clock budgets and divergence
@@ -149,7 +149,8 @@ from se3drake.run.simulate import check_backend
 from se3drake.run.summary import settling_time
 from se3drake.scenarios.robustness import RobustnessSpec, _short
 from se3drake.scenarios.tracking import ControllerModel, Scenario, controller_value, validate
-from se3drake.studies.montecarlo import SampleSetup, run_montecarlo
+from se3drake.studies.montecarlo import run_montecarlo
+from se3drake.studies.montecarlo_sampling import SampleSetup
 from se3drake.studies.montecarlo_sampling import (
     DEFAULT_POSITION_RANGE,
     DEFAULT_RATE_RANGE,
@@ -216,7 +217,7 @@ def needs_drag(spec: RobustnessSpec) -> bool:
 
 
 class RobustnessSetup(SampleSetup):
-    """The study's :class:`~se3drake.studies.montecarlo.SampleSetup` (module doc).
+    """The study's :class:`~se3drake.studies.montecarlo_sampling.SampleSetup` (module doc).
 
     Args:
         spec: the ranges and the tolerance.

@@ -148,8 +148,9 @@ class StiffOutcome(Outcome):
     """:class:`~se3drake.run.batch.Outcome` plus the integrator's counts (``stats``:
     ``derivative_evaluations``, ``jacobians``, ``factorisations``, ``rejected``
     (attempts), ``newton_iterations``, ``euler_steps``) and the holds' discrete state
-    (``discrete``: name -> (buffer, register))."""
+    (``discrete``: name -> (buffer, register)); ``wall``: the C run's wall seconds."""
     stats: Dict[str, int] = field(default_factory=dict)
+    wall: float = 0.0
     discrete: Dict[str, Any] = field(default_factory=dict)
 
 
@@ -373,7 +374,7 @@ class StiffIntegrator:
         x = self._x.copy()
         out = StiffOutcome(code=int(code), t=t, x=x, steps=int(st[2]), logs=logs,
                            watch_steps=int(st[3]), rows=rows, stats=self.stats(),
-                           discrete=self.discrete())
+                           discrete=self.discrete(), wall=float(st[7]))
         if not math.isnan(st[8]):
             out.diverged_at, out.divergence_error = float(st[8]), float(st[9])
         if code == FAILED:

@@ -26,7 +26,7 @@ from se3drake.run.batch import COMPLETED, PAUSED
 from se3drake.run.compiled import compile_loop
 from se3drake.run.simulate import run
 from se3drake.run.stiff import StiffIntegrator, unsupported
-from se3drake.run.stiff_run import run_stiff
+from se3drake.run.stiff_scenario import run_stiff
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.tracking import load_scenario
 
@@ -231,3 +231,17 @@ def test_chapter6_full_rotor_model_is_more_accurate_than_drakes_radau3():
     # the moving mass follows its command as a sample-and-hold with the delay, in both
     assert _held_as_promised(stiff, sc) < 1e-12
     assert _held_as_promised(drake, sc) < 1e-12
+
+
+def test_simulate_run_takes_the_stiff_integrator_when_opted_in(monkeypatch, capsys):
+    sc = load_scenario(HIL)
+    direct = run_stiff(sc, duration=0.5)
+    monkeypatch.setenv("SE3DRAKE_STIFF", "1")
+    hooked = run(sc, duration=0.5, progress=False)
+    assert hooked.extra["stiff"] == direct.extra["stiff"] and hooked.steps == direct.steps
+    assert np.array_equal(hooked.state, direct.state)
+    other = load_scenario(HIL)
+    other.simulation.integrator = "runge_kutta3"
+    drake = run(other, duration=0.1, progress=False)
+    assert "stiff" not in drake.extra and drake.status == "completed"
+    assert "runge_kutta3" in capsys.readouterr().err

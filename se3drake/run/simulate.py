@@ -23,6 +23,7 @@ from se3drake.core.parameters import without_runtime_values
 from se3drake.loops.position_loop import build_position_loop
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
+from se3drake.run.stiff_run import run_if_opted_in
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.tracking import (InitialCondition, Scenario, dump_scenario,
@@ -250,6 +251,11 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
     T = float(sim.duration if duration is None else duration)
     check_duration(T, "duration")
     runner = LoopRunner(scenario, backend)
+    # opt-in hook (SE3DRAKE_STIFF=1): the stiff compiled integrator, for the loops it takes
+    stiff = run_if_opted_in(scenario, runner, T, result_type=RunResult, partial=partial,
+                            max_wall_time=max_wall_time)
+    if stiff is not None:
+        return stiff
     loop = runner.loop
     simulator = Simulator(runner.diagram)
     configure_simulator(simulator, sim)

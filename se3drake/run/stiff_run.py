@@ -1,13 +1,16 @@
-"""A scenario run on the stiff compiled integrator (:mod:`se3drake.run.stiff`): the
-:class:`~se3drake.run.simulate.RunResult` that :func:`se3drake.run.simulate.run` gives,
-from a run with no Python per step.
+"""A scenario's run on the stiff compiled integrator (:mod:`se3drake.run.stiff`), given
+its :class:`~se3drake.run.simulate.LoopRunner`: the RunResult that
+:func:`se3drake.run.simulate.run` gives, from a run with no Python per step.
 
-:func:`run_stiff` builds the scenario's compiled loop, sets its initial state with the
-runner's own helpers (:class:`~se3drake.run.simulate.LoopRunner`), runs it through the
-same ``AdvanceTo`` boundaries as :func:`~se3drake.run.simulate.run` (``chunks`` of the
-duration) under the same :class:`~se3drake.run.watch.RunWatch` numbers, and collects the
-loggers' rows into the same RunResult.  :func:`stiff_unsupported` says why a scenario
-cannot run here (the caller keeps Drake's Simulator).
+:func:`run_on` sets the compiled loop's initial state with the runner's own helpers,
+runs it through the ``AdvanceTo`` boundaries :func:`~se3drake.run.simulate.run` uses
+(``chunks`` of the duration) under the same :class:`~se3drake.run.watch.RunWatch`
+numbers, and collects the loggers' rows into the same RunResult (the type is passed in:
+this module does not import :mod:`se3drake.run.simulate`, which calls it).
+:func:`stiff_unsupported` says why a scenario cannot run here (the caller keeps Drake's
+Simulator).  :func:`run_if_opted_in` is simulate.run's opt-in hook
+(``SE3DRAKE_STIFF=1``); :func:`se3drake.run.stiff_scenario.run_stiff` is the entry from
+a scenario alone.
 
 What it leaves to the Drake path: progress lines while the C runs (a 60 s Chapter 6
 run takes a few hundredths of a second), a moving reference's divergence check (only
@@ -16,13 +19,15 @@ the position's finiteness is checked then), Ctrl-C inside the C call.
 
 from __future__ import annotations
 
-from typing import Optional
+import os
+import sys
+from typing import Any, Optional
 
 import numpy as np
 
+from se3drake.core.geometry import euler_to_rotation
 from se3drake.core.limits import check_duration
 from se3drake.run.batch import FAILED, MIN_STEP
-from se3drake.run.simulate import LoopRunner, RunResult
 from se3drake.run.stiff import StiffIntegrator, unsupported
 from se3drake.run.watch import RunWatch, conclude, failure_message
 from se3drake.scenarios.tracking import Scenario, target_function
@@ -30,23 +35,47 @@ from se3drake.scenarios.tracking import Scenario, target_function
 #: AdvanceTo calls of a run, as :func:`se3drake.run.simulate.run` makes them.
 CHUNKS = 100
 
+#: the environment variable that opts simulate.run in (``1``: the stiff compiled
+#: integrator for every scenario it takes, Drake's Simulator for the others).
+OPT_IN = "SE3DRAKE_STIFF"
 
-def stiff_unsupported(scenario: Scenario, runner: Optional[LoopRunner] = None) -> Optional[str]:
-    """Why ``scenario`` cannot run on the stiff compiled integrator, or None (``runner``:
-    its LoopRunner if built already)."""
-    runner = LoopRunner(scenario) if runner is None else runner
+
+def stiff_unsupported(scenario: Scenario, runner) -> Optional[str]:
+    """Why ``scenario`` (its LoopRunner ``runner``) cannot run on the stiff compiled
+    integrator, or None."""
     if runner.backend != "compiled":
-        return "the loop is not compiled"
+        return "the loop is not compiled (diagram backend)"
     return unsupported(runner.loop, scenario.simulation)
 
 
-def run_stiff(scenario: Scenario, duration: Optional[float] = None, *, partial: bool = False,
-              max_wall_time: Optional[float] = None, chunks: int = CHUNKS,
-              runner: Optional[LoopRunner] = None, thet: Optional[float] = None) -> RunResult:
-    """Simulate ``scenario`` on the stiff compiled integrator (as
-    :func:`se3drake.run.simulate.run`: ``duration``, ``partial``, ``max_wall_time``;
-    ``runner``: a LoopRunner of the scenario to reuse).  ``result.extra["stiff"]``
-    holds the integrator's counts.
+def opted_in() -> bool:
+    """``SE3DRAKE_STIFF`` is set to 1 (or true, yes, on)."""
+    return os.environ.get(OPT_IN, "").strip().lower() in ("1", "true", "yes", "on")
+
+
+def run_if_opted_in(scenario: Scenario, runner, duration: float, *, result_type,
+                    partial: bool = False, max_wall_time: Optional[float] = None):
+    """simulate.run's hook: with ``SE3DRAKE_STIFF=1`` and a scenario the stiff compiled
+    integrator takes, its RunResult (:func:`run_on`); otherwise None (a one-line notice
+    says why, when opted in), and the caller runs Drake's Simulator."""
+    if not opted_in():
+        return None
+    why = stiff_unsupported(scenario, runner)
+    if why is not None:
+        sys.stderr.write(f"se3drake: {OPT_IN}: the stiff compiled integrator does not take "
+                         f"this scenario ({why}); running Drake's Simulator\n")
+        return None
+    return run_on(scenario, runner, duration, result_type=result_type, partial=partial,
+                  max_wall_time=max_wall_time)
+
+
+def run_on(scenario: Scenario, runner, duration: Optional[float] = None, *,
+           result_type: Any, partial: bool = False, max_wall_time: Optional[float] = None,
+           chunks: int = CHUNKS, thet: Optional[float] = None):
+    """Simulate ``scenario`` on its LoopRunner ``runner`` with the stiff compiled
+    integrator (as :func:`se3drake.run.simulate.run`: ``duration``, ``partial``,
+    ``max_wall_time``); a ``result_type`` (RunResult) with ``extra["stiff"]`` the
+    integrator's counts.
 
     Raises:
         ValueError: the scenario cannot run here (:func:`stiff_unsupported`).
@@ -54,7 +83,6 @@ def run_stiff(scenario: Scenario, duration: Optional[float] = None, *, partial: 
     sim = scenario.simulation
     T = float(sim.duration if duration is None else duration)
     check_duration(T, "duration")
-    runner = LoopRunner(scenario) if runner is None else runner
     why = stiff_unsupported(scenario, runner)
     if why is not None:
         raise ValueError(f"the stiff compiled integrator cannot run this scenario: {why}")
@@ -93,7 +121,7 @@ def run_stiff(scenario: Scenario, duration: Optional[float] = None, *, partial: 
     else:
         failure = (watch.status, watch.reason or "", None)
     status, reason, budget = conclude(failure, watch, partial)
-    res = _result(scenario, runner, out)
+    res = _result(scenario, runner, out, result_type)
     res.requested_duration = T
     res.diverged_at = watch.diverged_at
     res.status, res.status_reason, res.budget = status, reason, budget
@@ -101,7 +129,7 @@ def run_stiff(scenario: Scenario, duration: Optional[float] = None, *, partial: 
     return res
 
 
-def _result(scenario, runner, out) -> RunResult:
+def _result(scenario, runner, out, result_type):
     """The RunResult of the loggers' rows (as :func:`se3drake.run.simulate.run`'s)."""
     logs = out.logs
     t, S = logs["state"]
@@ -110,10 +138,13 @@ def _result(scenario, runner, out) -> RunResult:
     t, S, U = t[:n], S[:n], U[:n]
     plant = runner.plant
     with np.errstate(all="ignore"):
-        R = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)
+        if plant.representation == "euler" and S.shape[1] == 12:      # every row at once (the same arithmetic)
+            R = np.moveaxis(euler_to_rotation(S[:, 6:9].T), -1, 0).reshape(-1, 3, 3)
+        else:
+            R = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)
     na = plant.num_states - 9
     extra = {key: logs[key][1][:n] for key in ("command", "applied_command", "clipped",
                                                "actuator_state", "applied_control")
              if key in logs}
-    return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U,
+    return result_type(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U,
                      out.wall, out.steps, runner.loop, extra, "compiled")

@@ -42,7 +42,7 @@ X0 = np.array([1.0, -0.5, 2.0])
 T = 2.0
 
 
-def _loop(hold=None):
+def _loop(hold=None, delay=DELAY):
     """x' = A x + B u, u = K x (``hold``: through a SampleAndHoldDelay, or ``"zoh"``)."""
     def build(b):
         plant = b.AddSystem(LinearSystem(A, B, np.eye(3), np.zeros((3, 1))))
@@ -54,7 +54,7 @@ def _loop(hold=None):
             b.Connect(gain.get_output_port(), plant.get_input_port())
         else:
             sh = b.AddSystem(ZeroOrderHold(PERIOD, 1) if hold == "zoh" else
-                             SampleAndHoldDelay(1, PERIOD, DELAY, np.array([Y0])))
+                             SampleAndHoldDelay(1, PERIOD, delay, np.array([Y0])))
             sh.set_name("sample_and_hold")
             b.Connect(gain.get_output_port(), sh.get_input_port())
             b.Connect(sh.get_output_port(), plant.get_input_port())
@@ -85,11 +85,11 @@ def _propagate(x, u, dt):
     return V @ (np.exp(LAM * dt) * w + np.expm1(LAM * dt) / LAM * (VI @ B[:, 0]) * u)
 
 
-def _exact_rows(hold):
+def _exact_rows(hold, delay=DELAY):
     """The logged rows of the exact solution, events at Drake's times: a row at an update
     time is published before the update (the hold's sample pushes K x, its release
     copies the sample q periods old)."""
-    q, r = delay_split(PERIOD, DELAY)
+    q, r = delay_split(PERIOD, delay)
     buf, y = [Y0] * (q + 1), Y0
     t, x, rows = 0.0, X0.copy(), [X0.copy()]
     due = {"S"}                                  # offset-0 events at t = 0
@@ -99,7 +99,11 @@ def _exact_rows(hold):
                 y = buf[q]
             if "S" in due:
                 buf = [float((K @ x)[0])] + buf[:q]
+                if r == 0.0:
+                    y = buf[q]
         times = {"L": _next(0.0, LOG, t), "S": _next(0.0, PERIOD, t), "R": _next(r, PERIOD, t)}
+        if r == 0.0:
+            times.pop("R")          # one event: sample, then release from the new buffer
         te = min(times.values())
         x = _propagate(x, y, te - t) if hold else _free(x, te - t)
         t, due = te, {k for k, v in times.items() if v == te}
@@ -124,10 +128,12 @@ def _drake(loop, accuracy):
     return loop.loggers["state"].FindLog(c).data().T, c
 
 
-@pytest.mark.parametrize("hold", [False, True], ids=["no_hold", "sample_and_hold"])
-def test_stiff_linear_loop_meets_its_exact_solution(hold):
-    loop = _loop(hold=True if hold else None)
-    exact = _exact_rows(hold)
+@pytest.mark.parametrize("hold, delay", [(False, DELAY), (True, DELAY), (True, 2 * PERIOD)],
+                         ids=["no_hold", "sample_and_hold", "delay_two_periods"])
+def test_stiff_linear_loop_meets_its_exact_solution(hold, delay):
+    """(delay 0.12 s = 2 periods + 0.02 s: a sample and a release event; 0.1 s: one.)"""
+    loop = _loop(hold=True if hold else None, delay=delay)
+    exact = _exact_rows(hold, delay)
     errors = {}
     for acc in (1e-4, 1e-9):
         integ = StiffIntegrator(loop, _settings(acc), loop.loggers)

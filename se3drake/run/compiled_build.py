@@ -20,7 +20,6 @@ import pydrake
 from se3drake.core.files import PACKAGE_DIR
 from se3drake.core.progress import PhaseProgress
 from se3drake.run.batch_c import RUNNER_DECL, runner_source
-from se3drake.run.stiff_c import STIFF_DECL, stiff_source
 
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
@@ -156,11 +155,8 @@ class _Functions:
         self.num_states = int(plan["num_states"])
         #: the compiled integrator (:mod:`se3drake.run.batch`), in the C library only.
         self.run = None
-        #: the stiff compiled integrator (:mod:`se3drake.run.stiff`), in the C library only.
-        self.stiff = None
-        sizes = [self.size[n] for n in self.names]
-        runner = (runner_source(self.names, sizes, self.num_states)
-                  + stiff_source(self.names, sizes, self.num_states))
+        runner = runner_source(self.names, [self.size[n] for n in self.names],
+                               self.num_states)
         lib = build_library(c_source + runner, progress) if prefer_c else None
         if lib is not None:
             try:
@@ -176,7 +172,7 @@ class _Functions:
             if handle is None:
                 decl = "".join(f"int {n}(const double*, double*, double*);\n"
                                for n in self.names) + "void project(double*);\n" \
-                    + RUNNER_DECL + STIFF_DECL
+                    + RUNNER_DECL
                 local = cffi.FFI()
                 local.cdef(decl)
                 handle = (local, local.dlopen(str(lib)))
@@ -189,7 +185,6 @@ class _Functions:
                          for n in self.names}
             self._project = dl.project
             self.run = dl.se3_run
-            self.stiff = dl.se3_stiff_run
             self._cast = local
             self.kind = "c"
             self.library = lib

@@ -182,12 +182,14 @@ typedef struct {
   double *J, *E1, *E2r, *E2i, *ip1, *ip2;
   double *z1, *z2, *z3, *f1, *f2, *f3, *k1, *k2, *k3, *f0, *scal, *tmp, *y;
   double *z;
+  const se3s_lib_t* L;
   double g[1];
 } se3s_radau_t;
 
-static void se3s_radau_bind(se3s_radau_t* R, int n, double* work, double* z) {
+static void se3s_radau_bind(se3s_radau_t* R, const se3s_lib_t* L, int n, double* work,
+                            double* z) {
   const int nn = n * n;
-  R->n = n; R->z = z; R->g[0] = 0.0;
+  R->n = n; R->z = z; R->L = L; R->g[0] = 0.0;
   R->J = work; R->E1 = work + nn; R->E2r = work + 2 * nn; R->E2i = work + 3 * nn;
   double* v = work + 4 * nn;
   R->ip1 = v; R->ip2 = v + n; R->z1 = v + 2 * n; R->z2 = v + 3 * n; R->z3 = v + 4 * n;
@@ -204,8 +206,9 @@ static int se3s_stiff_fail(double* st, int k, int rc, double t, const double* xs
   return 1;
 }
 
-#define SE3S_F(tt, xx, out) do { const int rc_ = se3s_eval(0, (tt), (xx), n, R->z, (out), R->g); \
-    st[23] += 1.0; if (rc_) return se3s_stiff_fail(st, 0, rc_, (tt), (xx), x, n, R->g); } while (0)
+#define SE3S_F(tt, xx, out) do { \
+    const int rc_ = se3s_eval(R->L, 0, (tt), (xx), n, R->z, (out), R->g); st[23] += 1.0; \
+    if (rc_) return se3s_stiff_fail(st, 0, rc_, (tt), (xx), x, n, R->g); } while (0)
 
 /* Factorise gamma/h I - J and (alpha + i beta)/h I - J; 0 or a singular pivot. */
 static int se3s_radau_factor(se3s_radau_t* R, double h, double* st) {

@@ -23,6 +23,10 @@ evaluations) per step, with an error estimate and a step control proven on stiff
 problems, and it is stiffly accurate and L-stable (the rotor mode is damped, not
 merely stable, at h = 0.01 s, h lambda = -42).
 
+The C is one library for every loop (:func:`runner_library`, compiled once into the
+cache folder), calling a loop's generated functions through their addresses: the loops'
+own libraries are not touched (nor their compilation time).
+
 The loops it takes: the compiled block, loggers that read it, and
 :class:`~se3drake.blocks.sample_and_hold.SampleAndHoldDelay` blocks fed by the compiled
 block and feeding only it (:func:`unsupported` says why another loop is not taken:
@@ -40,11 +44,12 @@ import numpy as np
 from se3drake.run.batch import (FAILED, LOG_FULL, MIN_STEP, PAUSED, Outcome,
                                 accuracy_in_use)
 from se3drake.run.compiled import block_inputs_text, failure_error
+from se3drake.run.compiled_build import build_library, cache_dir
 from se3drake.run.compiled_trace import block_type
 from se3drake.run.radau_c import work_size
 from se3drake.run.stiff_c import (SCFG_HEAD, ST_EULER, ST_FACCON, ST_FACTORISATIONS,
-                                  ST_FEVALS, ST_FIRST, ST_JACOBIANS,
-                                  ST_NEWTON, ST_REJECTED, ST_SIZE)
+                                  ST_FEVALS, ST_FIRST, ST_JACOBIANS, ST_NEWTON, ST_REJECTED,
+                                  ST_SIZE, STIFF_DECL, stiff_source)
 
 #: the Drake integrators this one stands in for.
 INTEGRATORS = ("radau3",)
@@ -59,6 +64,25 @@ TINY = 1e-12
 FIRST_STEP_FRACTION = 0.1
 
 _HOLD = "SampleAndHoldDelay"
+
+#: the runner's library, loaded once per process: (ffi, lib), or None (no C compiler).
+_RUNNER: Dict[str, Any] = {}
+
+
+def runner_library():
+    """(ffi, lib) of the stiff runner (:mod:`se3drake.run.stiff_c`), compiled once into
+    the cache folder (about 1 s), or None without a C compiler."""
+    key = str(cache_dir())
+    if key not in _RUNNER:
+        path = build_library(stiff_source())
+        if path is None:
+            _RUNNER[key] = None
+        else:
+            import cffi        # as compiled_build loads the loops' libraries
+            ffi = cffi.FFI()
+            ffi.cdef(STIFF_DECL)
+            _RUNNER[key] = (ffi, ffi.dlopen(str(path)))
+    return _RUNNER[key]
 
 
 @dataclass
@@ -138,8 +162,10 @@ def unsupported(loop, simulation) -> Optional[str]:
     if simulation.integrator not in INTEGRATORS:
         return (f"the integrator is {simulation.integrator}, not "
                 f"{' or '.join(INTEGRATORS)}")
-    if getattr(loop.system.functions, "stiff", None) is None:
+    if loop.system.functions.kind != "c":
         return "the loop runs as generated Python (no C compiler)"
+    if runner_library() is None:
+        return "the stiff runner's C did not compile"
     return holds_of(loop)[1]
 
 
@@ -233,11 +259,26 @@ class StiffIntegrator:
         self._st = np.zeros(ST_SIZE)
         self._x = np.zeros(n)
         self._log = np.zeros((0, self.row_size))
-        self._ffi = ffi = fns._cast
+        self._ffi, self._lib = ffi, lib = runner_library()
+        self._bind(ffi, names)
         self._ptr = {key: ffi.cast("double*", a.ctypes.data) for key, a in (
             ("work", self._work), ("st", self._st), ("x", self._x), ("z", fns.z),
             ("scfg", self._scfg), ("dst", self._dst))}
-        self._stiff = fns.stiff
+        self._stiff = lib.se3_stiff_run
+
+    def _bind(self, ffi, names):
+        """The se3s_lib_t of the loop's library: its functions' and project's addresses."""
+        fns = self.fns
+        local, dl = fns._keep
+        addr = [int(local.cast("intptr_t", getattr(dl, name))) for name in names]
+        self._c_funs = ffi.new("se3s_fn_t[]", [ffi.cast("se3s_fn_t", a) for a in addr])
+        self._c_sizes = ffi.new("int[]", [int(fns.size[name]) for name in names])
+        self._c_lib = ffi.new("se3s_lib_t*")
+        self._c_lib.f = self._c_funs
+        self._c_lib.size = self._c_sizes
+        self._c_lib.n = int(self.n)
+        self._c_lib.project = ffi.cast("se3s_proj_t",
+                                       int(local.cast("intptr_t", dl.project)))
 
     # -- the holds' state ----------------------------------------------------------------
     def set_discrete(self, discrete: Optional[Dict[str, Any]] = None, context=None):
@@ -331,9 +372,9 @@ class StiffIntegrator:
         bp = ffi.cast("double*", self._bounds.ctypes.data)
         while True:
             logp = ffi.cast("double*", self._log.ctypes.data)
-            code = self._stiff(cfgp, bp, len(self._bounds), p["st"], p["x"], p["z"],
-                               p["work"], logp, self._log.shape[0], 1 if self._pause else 0,
-                               p["scfg"], p["dst"])
+            code = self._stiff(self._c_lib, cfgp, bp, len(self._bounds), p["st"], p["x"],
+                               p["z"], p["work"], logp, self._log.shape[0],
+                               1 if self._pause else 0, p["scfg"], p["dst"])
             if code != LOG_FULL:
                 return code
             grown = np.zeros((2 * self._log.shape[0] + 16, self.row_size))

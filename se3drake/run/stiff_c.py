@@ -2,10 +2,12 @@
 :mod:`se3drake.run.radau_c`'s RADAU5 step, with sample-and-hold delay lines as discrete
 state (:mod:`se3drake.run.stiff` drives it).
 
-:func:`stiff_source` is appended to every generated library (after
-:mod:`se3drake.run.batch_c`'s runner, but self-contained: its own function table and
-helpers, named ``se3s_``), so the stepper calls the loop's ``derivatives``, output
-functions and ``project`` directly.
+:func:`stiff_source` is one C file for every loop: it is compiled once into a library
+of its own (kept in the cache by its hash, :func:`se3drake.run.compiled_build.build_library`),
+not appended to the loops' libraries (whose compilation it would double for a small
+loop), and it calls a loop's generated functions and ``project`` through the pointers of
+a ``se3s_lib_t`` (:data:`STIFF_DECL`) that :mod:`se3drake.run.stiff` takes from the
+loop's library.
 
 **The step loop** is Drake's ``Simulator::AdvanceTo`` as :mod:`se3drake.run.batch_c`
 reproduces it, with the holds' events added: at the start of every step the per-step
@@ -60,14 +62,17 @@ value), radau_c's 16..28, 29 initialised.  Return codes are batch_c's.
 
 from __future__ import annotations
 
-from typing import Sequence
-
 from se3drake.run.radau_c import RADAU_SOURCE
 
-#: the runner's declaration, for cffi.
-STIFF_DECL = ("int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, "
-              "double* x, double* z, double* work, double* log, long log_cap, int pause, "
-              "const double* scfg, double* dst);\n")
+#: the library's declarations, for cffi.
+STIFF_DECL = """
+typedef int (*se3s_fn_t)(const double*, double*, double*);
+typedef void (*se3s_proj_t)(double*);
+typedef struct { const se3s_fn_t* f; const int* size; int n; se3s_proj_t project; } se3s_lib_t;
+int se3_stiff_run(const se3s_lib_t* L, const double* cfg, const double* bounds, int nb,
+                  double* st, double* x, double* z, double* work, double* log, long log_cap,
+                  int pause, const double* scfg, double* dst);
+"""
 
 #: st entries (see the module doc) and the indices of radau_c's counts.
 ST_SIZE = 32
@@ -83,6 +88,10 @@ _PRELUDE = r"""
 #include <time.h>
 
 typedef int (*se3s_fn_t)(const double*, double*, double*);
+typedef void (*se3s_proj_t)(double*);
+/* a loop's library: its generated functions (derivatives first), their output sizes,
+   the number of continuous states and the per-step projection */
+typedef struct { const se3s_fn_t* f; const int* size; int n; se3s_proj_t project; } se3s_lib_t;
 
 static double se3s_wall(void) {
   struct timespec ts;
@@ -94,17 +103,17 @@ static double se3s_wall(void) {
 static double se3s_min(double a, double b) { return (b < a) ? b : a; }
 static double se3s_max(double a, double b) { return (a < b) ? b : a; }
 
-static int se3s_eval(int k, double t, const double* x, int n, double* z, double* y,
-                     double* g) {
+static int se3s_eval(const se3s_lib_t* L, int k, double t, const double* x, int n, double* z,
+                     double* y, double* g) {
   z[0] = t;
   memcpy(z + 1, x, sizeof(double) * (size_t)n);
-  return se3s_functions[k](z, y, g);
+  return L->f[k](z, y, g);
 }
 
 /* The watch's check (RunWatch.check, as batch_c's): 0 or the code of a stop.  tf: the
    function giving the divergence check's target at t (-1: cfg[6..8]). */
-static int se3s_check(const double* cfg, double* st, const double* x, double t,
-                      double wall0, int tf, double* z, double* y, double* g) {
+static int se3s_check(const se3s_lib_t* L, const double* cfg, double* st, const double* x,
+                      double t, double wall0, int tf, double* z, double* y, double* g) {
   const int pos = (int)cfg[5];
   if (cfg[12] - st[3] < 64.0) st[6] = 0.0;   /* near the step budget: every step */
   if (pos >= 0) {
@@ -113,7 +122,7 @@ static int se3s_check(const double* cfg, double* st, const double* x, double t,
     if (isnan(st[8])) {
       const double* q = cfg + 6;
       if (tf >= 0) {
-        if (se3s_eval(tf, t, x, SE3S_NUM_STATES, z, y, g)) { y[0] = y[1] = y[2] = NAN; }
+        if (se3s_eval(L, tf, t, x, L->n, z, y, g)) { y[0] = y[1] = y[2] = NAN; }
         q = y;
       }
       const double a = p[0] - q[0], b = p[1] - q[1], c = p[2] - q[2];
@@ -133,15 +142,9 @@ static int se3s_check(const double* cfg, double* st, const double* x, double t,
 """
 
 
-def stiff_source(function_names: Sequence[str], sizes: Sequence[int], n: int) -> str:
-    """The stiff runner's C for a library whose functions are ``function_names`` (the
-    first is ``derivatives``) with ``sizes`` outputs each, on ``n`` continuous states."""
-    table = (f"#define SE3S_NUM_STATES {int(n)}\n"
-             f"static se3s_fn_t const se3s_functions[] = {{{', '.join(function_names)}}};\n"
-             "static const int se3s_function_sizes[] = {"
-             + ", ".join(str(int(s)) for s in sizes) + "};\n")
-    head, _, rest = _PRELUDE.partition("static double se3s_wall")
-    return head + table + "static double se3s_wall" + rest + RADAU_SOURCE + _LOOP
+def stiff_source() -> str:
+    """The stiff runner's C (one library for every loop)."""
+    return _PRELUDE + RADAU_SOURCE + _LOOP
 
 
 _LOOP = r"""
@@ -156,15 +159,16 @@ static double se3s_next_sample(double offset, double period, double t) {
 
 /* the holds' discrete updates marked due: every input first (the state before the
    updates), then the releases (from the old buffers) and the samples */
-static int se3s_holds_update(const double* scfg, double* dst, double* st, double t,
-                            double* x, int n, double* z, double* y, double* g) {
+static int se3s_holds_update(const se3s_lib_t* L, const double* scfg, double* dst,
+                             double* st, double t, double* x, int n, double* z, double* y,
+                             double* g) {
   const int H = (int)scfg[6];
   for (int j = 0; j < H; ++j) {
     const double* hc = scfg + 7 + 8 * j;
     double* d = dst + (int)hc[6];
     if (d[0] == 0.0) continue;
     const int k = (int)hc[4], size = (int)hc[0];
-    const int rc = se3s_eval(k, t, x, n, z, y, g);
+    const int rc = se3s_eval(L, k, t, x, n, z, y, g);
     if (rc) return se3s_stiff_fail(st, k, rc, t, x, x, n, g);
     memcpy(d + 2 + (size_t)size * (size_t)((int)hc[1] + 1) + size, y,
            sizeof(double) * (size_t)size);            /* the sample, after the register */
@@ -217,8 +221,8 @@ static void se3s_holds_mark(const double* scfg, double* dst, double t0, double t
   }
 }
 
-static int se3s_stiff_row(const double* cfg, double* st, double t, double* x, int n,
-                         double* z, double* y, double* g, double* row) {
+static int se3s_stiff_row(const se3s_lib_t* L, const double* cfg, double* st, double t,
+                          double* x, int n, double* z, double* y, double* g, double* row) {
   const int nfun = (int)cfg[16];
   const double* funs = cfg + 17;
   const int nwhole = (int)cfg[17 + nfun];
@@ -228,18 +232,18 @@ static int se3s_stiff_row(const double* cfg, double* st, double t, double* x, in
   int at = 1 + nwhole;
   for (int f = 0; f < nfun; ++f) {
     const int k = (int)funs[f];
-    const int rc = se3s_eval(k, t, x, n, z, y, g);
+    const int rc = se3s_eval(L, k, t, x, n, z, y, g);
     if (rc) return se3s_stiff_fail(st, k, rc, t, x, x, n, g);
-    memcpy(row + at, y, sizeof(double) * (size_t)se3s_function_sizes[k]);
-    at += se3s_function_sizes[k];
+    memcpy(row + at, y, sizeof(double) * (size_t)L->size[k]);
+    at += L->size[k];
   }
   return 0;
 }
 
-int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, double* x,
-                  double* z, double* work, double* log, long log_cap, int pause,
-                  const double* scfg, double* dst) {
-  const int n = SE3S_NUM_STATES;
+int se3_stiff_run(const se3s_lib_t* L, const double* cfg, const double* bounds, int nb,
+                  double* st, double* x, double* z, double* work, double* log, long log_cap,
+                  int pause, const double* scfg, double* dst) {
+  const int n = L->n;
   const double max_step = cfg[1], period = cfg[4];
   const int nfun = (int)cfg[16];
   const int nwhole = (int)cfg[17 + nfun];
@@ -247,10 +251,10 @@ int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, d
   const double pause_every = cfg[19 + nfun + nwhole + nfinite];
   const int tf = (int)cfg[20 + nfun + nwhole + nfinite];
   int row_size = 1 + nwhole;
-  for (int f = 0; f < nfun; ++f) row_size += se3s_function_sizes[(int)cfg[17 + f]];
+  for (int f = 0; f < nfun; ++f) row_size += L->size[(int)cfg[17 + f]];
   se3s_radau_t RR;
   se3s_radau_t* R = &RR;
-  se3s_radau_bind(R, n, work, z);
+  se3s_radau_bind(R, L, n, work, z);
   double* x0 = R->tmp + 3 * n;
   double* y = R->y;
   const double wall0 = se3s_wall();
@@ -266,7 +270,7 @@ int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, d
   if (st[29] == 0.0) {
     /* Initialize: the publish at t = 0, the timed updates due at t = 0 */
     if (log_cap < 1) { code = 10; goto done; }
-    if (se3s_stiff_row(cfg, st, st[0], x, n, z, y, R->g, log)) { code = 1; goto done; }
+    if (se3s_stiff_row(L, cfg, st, st[0], x, n, z, y, R->g, log)) { code = 1; goto done; }
     st[5] = 1.0;
     for (int j = 0; j < H; ++j) {
       const double* hc = scfg + 7 + 8 * j;
@@ -279,8 +283,8 @@ int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, d
     while (1) {
       double t = st[0];
       if ((long)st[5] >= log_cap) { code = 10; goto done; }
-      project(x);
-      if (H && se3s_holds_update(scfg, dst, st, t, x, n, z, y, R->g)) { code = 1; goto done; }
+      if (L->project) L->project(x);
+      if (H && se3s_holds_update(L, scfg, dst, st, t, x, n, z, y, R->g)) { code = 1; goto done; }
       /* the next timed event: the publish, the holds' events */
       double publish = INFINITY;
       if (period > 0.0) publish = se3s_next_sample(0.0, period, t);
@@ -308,14 +312,14 @@ int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, d
       st[2] += 1.0;
       if (timed && H) se3s_holds_mark(scfg, dst, t0, te);
       if (period <= 0.0 || (timed && publish == te)) {
-        if (se3s_stiff_row(cfg, st, t, x, n, z, y, R->g, log + (long)st[5] * row_size)) {
+        if (se3s_stiff_row(L, cfg, st, t, x, n, z, y, R->g, log + (long)st[5] * row_size)) {
           code = 1; goto done;
         }
         st[5] += 1.0;
       }
       st[3] += 1.0;
       if (!(((long)st[3]) & (long)st[6])) {
-        code = se3s_check(cfg, st, x, t, wall0, tf, z, y, R->g);
+        code = se3s_check(L, cfg, st, x, t, wall0, tf, z, y, R->g);
         if (code) goto done;
       }
       if (t >= boundary) break;
@@ -328,7 +332,7 @@ int se3_stiff_run(const double* cfg, const double* bounds, int nb, double* st, d
         if (!isfinite(x[(int)sidx[i]])) { code = 8; goto done; }
     }
     if (st[2] > cfg[13]) { code = 9; goto done; }
-    code = se3s_check(cfg, st, x, st[0], wall0, tf, z, y, R->g);
+    code = se3s_check(L, cfg, st, x, st[0], wall0, tf, z, y, R->g);
     if (code) goto done;
     if (pause && b + 1 < nb && se3s_wall() - wall0 >= pause_every) { code = 11; goto done; }
   }

@@ -138,7 +138,8 @@ def _result(scenario, runner, out, result_type):
     t, S, U = t[:n], S[:n], U[:n]
     plant = runner.plant
     with np.errstate(all="ignore"):
-        if plant.representation == "euler" and S.shape[1] == 12:      # every row at once (the same arithmetic)
+        if plant.representation == "euler" and S.shape[1] == 12:
+            # every row at once (the same arithmetic as rotation_from_state's)
             R = np.moveaxis(euler_to_rotation(S[:, 6:9].T), -1, 0).reshape(-1, 3, 3)
         else:
             R = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)

@@ -113,21 +113,24 @@ def _wrap(stage, kind, plant, target_position, target_input=False, thrust_law=No
     if kind == "translational":
         return TranslationalController(stage, plant.mass, plant.gravity, target_position,
                                        target_input=target_input, thrust_law=thrust_law,
-                                       reference_input=reference_input)
+                                       reference_input=reference_input,
+                                       drag=getattr(plant, "drag", None))
     if kind == "extraction":
         return AttitudeExtractor(stage)
     return AttitudeTracker(stage, plant.inertia)
 
 
 def _controller_model(plant, model):
-    """(mass, gravity, inertia) the stages use: ``model``'s where given, else the plant's."""
+    """(mass, gravity, inertia, drag) the stages use: ``model``'s where given, else the
+    plant's (the drag model: ``model.drag`` or none, the translational jet without drag)."""
     from types import SimpleNamespace
 
     def pick(name):
         v = None if model is None else getattr(model, name, None)
         return getattr(plant, name) if v is None else v
     return SimpleNamespace(mass=float(pick("mass")), gravity=float(pick("gravity")),
-                           inertia=np.asarray(pick("inertia"), dtype=float))
+                           inertia=np.asarray(pick("inertia"), dtype=float),
+                           drag=None if model is None else getattr(model, "drag", None))
 
 
 def _state_signals(plant, builder):
@@ -247,8 +250,12 @@ def build_position_loop(plant, translational, extraction, tracker, *,
             into the plant's ``disturbance`` input, reading the wind and the u the plant
             receives.
         controller_model: an object with ``mass``, ``inertia``, ``gravity`` (None each:
-            the plant's): what the stages given as laws believe the vehicle is (model
-            mismatch, :class:`se3drake.scenarios.tracking.ControllerModel`); the actuator and its
+            the plant's) and optionally ``drag`` (a
+            :class:`~se3drake.blocks.environment.drag.Drag` or None): what the stages given as
+            laws believe the vehicle is (model mismatch,
+            :class:`se3drake.scenarios.tracking.ControllerModel`); with a drag model the
+            translational jet is taken along the model with that drag, reading the air's
+            velocity from ``wind`` (still air without one).  The actuator and its
             allocation keep the physical vehicle.
     Returns:
         PositionLoop.
@@ -367,6 +374,8 @@ def build_position_loop(plant, translational, extraction, tracker, *,
         if wind is not None:
             wind_port, wind_sources = add_wind(b, wind)
             sources += wind_sources
+            if tr.HasInputPort("wind_velocity"):       # the controller's drag model
+                b.Connect(wind_port, tr.GetInputPort("wind_velocity"))
         applied = command_port if act is None else act.GetOutputPort("control")
         wrenches.append(add_drag(b, drag, plant, wind_port, control_port=applied))
     elif wind is not None:

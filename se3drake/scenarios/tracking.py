@@ -6,6 +6,7 @@ value, so swapping a block is editing one line::
 
     translational: !NestedSaturation {M1: [2, 2, 2], M2: [5, 5, 5]}
     translational: !SaturatedPD {kx: [1, 1, 1], kv: [2, 2, 2]}
+    translational: !IntegralNestedSaturation {KI: [0.5, 0.5, 0.5], MI: [1, 1, 1]}
 
 A key a file omits takes the default of its dataclass, stated in each docstring: the
 vehicle of Table 5.1, upright (identity attitude) and at rest (zero velocity and
@@ -30,6 +31,7 @@ from se3drake.blocks.control.attitude_stabilizer import ModifiedTrace, Quaternio
 from se3drake.blocks.control.euler_attitude import EulerExtraction, EulerTracker
 from se3drake.blocks.control.geometric_tracker import LeeGeometric
 from se3drake.blocks.control.heading import ConstantHeading, LookAtPoint, YawReference  # noqa: F401 (tags in YAML)
+from se3drake.blocks.control.integral_saturation import IntegralNestedSaturation
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.control.saturated_pd import SaturatedPD
 from se3drake.blocks.environment.disturbances import RandomWrench, WrenchPulse
@@ -106,11 +108,19 @@ class ControllerModel:
     tracker uses ``inertia`` in (4.6)/(4.8); the allocation and the actuator keep the
     physical vehicle.  With a wrong mass the hover thrust is wrong, ``m_c g`` instead of
     ``m g``; the saturated feedback then settles where its position term supplies the
-    difference, an offset in ``final_position_error_m`` (no integral action).
+    difference, an offset in ``final_position_error_m`` (without integral action;
+    ``translational: !IntegralNestedSaturation`` removes it up to its holding limit).
+
+    ``drag``: the controller's drag model (its own coefficients, which may differ from
+    the plant's ``drag``): the translational stage takes T_d's derivatives along the
+    model with that drag, seeing the scenario's ``wind``, so Omega_d is exact when the
+    model is right (at rest in a wind it is zero).  None: the model has no drag.
     """
     mass: Optional[float] = None
     inertia: Optional[list[list[float]]] = None
     gravity: Optional[float] = None
+    #: the controller's drag model for the translational feed-forward (None: no drag).
+    drag: Optional[Drag] = None
 
     #: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`).
     RUNTIME_FIELDS = ("mass", "inertia", "gravity")
@@ -133,7 +143,8 @@ class Scenario:
     vehicle: Vehicle = field(default_factory=Vehicle)
     initial: InitialCondition = field(default_factory=InitialCondition)
     target_position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    translational: Union[NestedSaturation, SaturatedPD] = field(default_factory=NestedSaturation)
+    translational: Union[NestedSaturation, SaturatedPD, IntegralNestedSaturation] = field(
+        default_factory=NestedSaturation)
     extraction: Union[RotationExtraction, QuaternionExtraction, EulerExtraction] = field(
         default_factory=lambda: RotationExtraction(ConstantHeading([1.0, 0.0, 0.0])))
     tracker: Union[ModifiedTrace, QuaternionPD, LeeGeometric, EulerTracker] = field(
@@ -347,6 +358,8 @@ def validate(sc: Scenario, duration=None):
             except ValueError as e:
                 raise InputError(f"translational (!{type(sc.translational).__name__}) with "
                                  f"controller_model.gravity: {e}") from e
+        if cm.drag is not None:
+            check_block(cm.drag, "controller_model.drag")
     if sc.disturbance is not None:
         sc.disturbance.check()
         if hasattr(sc.disturbance, "seed"):

@@ -80,7 +80,7 @@ def _is_float_or_autodiff(T):
 
 
 def translational_jet(law, x, v, xbar, R, Omega, mass, gravity, thrust_law=None,
-                      reference=None):
+                      reference=None, integral=None, drag=None, wind=None):
     """tx_jet of the translational stage: (T_d jet, x jet) along the closed loop.
 
     Args:
@@ -92,30 +92,46 @@ def translational_jet(law, x, v, xbar, R, Omega, mass, gravity, thrust_law=None,
             :class:`~se3drake.blocks.control.attitude_stabilizer.MagnitudeThrust`, u1 = |T_d|).
         reference: None, or the reference jet (x_d, v_d, a_d, j_d, s_d) (five
             3-vectors): the law's tracking form.
+        integral: the law's integrator state (a law with ``integral_states``, e.g.
+            :class:`~se3drake.blocks.control.integral_saturation.IntegralNestedSaturation`),
+            or None.
+        drag: the controller's drag model (a
+            :class:`~se3drake.blocks.environment.drag.Drag`) or None: the loop's
+            acceleration is then ``g e3 - u1 R e3 / m + F(v - w, R, u1) / m`` and its jerk
+            has ``dF/dt / m`` (:meth:`~se3drake.blocks.environment.drag.Drag.force_rate`,
+            the wind ``wind`` taken constant), so Omega_d is exact for a model with drag.
+        wind: the air's velocity the drag model sees (3; None: still air).
     """
     tl = MAGNITUDE_THRUST if thrust_law is None else thrust_law
     Re3 = R[:, 2]
     RWe3 = R @ np.array([Omega[1], -Omega[0], 0.0 * Omega[0]])  # R (Omega x e3)
     cache = {}
+    v_rel = None if drag is None else (v if wind is None else v - wind)
 
     def acceleration(T0):
         u1 = tl.value(T0, Re3)
         cache["u1"] = u1
         a = gravity * E3 - (u1 / mass) * Re3
+        if drag is not None:
+            a = a + drag.force(v_rel, 0.0 * v_rel, R, u1, mass, gravity) / mass
         cache["a"] = a
         return a
 
     def jerk(T0, T1):
         u1 = cache["u1"]
         du1 = tl.rate(T0, T1, Re3, RWe3, u1)
-        return -(du1 * Re3 + u1 * RWe3) / mass
+        j = -(du1 * Re3 + u1 * RWe3) / mass
+        if drag is not None:
+            j = j + drag.force_rate(v_rel, cache["a"], R, Omega, u1, du1, mass, gravity) / mass
+        return j
 
+    extra = {} if integral is None else {"integral": integral}
     if reference is None:
-        T0, T1, T2 = law.thrust_jet(x - xbar, v, mass, gravity, acceleration, jerk)
+        T0, T1, T2 = law.thrust_jet(x - xbar, v, mass, gravity, acceleration, jerk, **extra)
     else:
         xd, vd, ad, jd, sd = reference
         T0, T1, T2 = law.thrust_jet(x - xd, v, mass, gravity, acceleration, jerk,
-                                    reference=(vd, ad, jd, sd))
+                                    reference=(vd, ad, jd, sd), **extra)
     return np.concatenate([T0, T1, T2, x, v, cache["a"]])
 
 
@@ -154,6 +170,17 @@ def TranslationalController_(T):
                 run the law's tracking form (e = x - x_d, e_v = v - v_d, a_d fed
                 forward; the jet uses the reference's jerk and snap).  Then
                 ``target_position`` is not used; excludes ``target_input``.
+            drag: the controller's drag model (a
+                :class:`~se3drake.blocks.environment.drag.Drag`, its own coefficients), or
+                None: the jet is taken along the model with that drag
+                (:func:`translational_jet`), seeing the air's velocity at the input
+                ``wind_velocity`` (still air when it is not connected).
+
+        A law with integral action (``law.integral_states`` > 0, e.g.
+        :class:`~se3drake.blocks.control.integral_saturation.IntegralNestedSaturation`) gives
+        the block that many continuous states (the integrator zeta, zero at the start),
+        with ``dzeta/dt = law.integral_rate(e, v, zeta, reference)``; T_d's jet includes
+        their dynamics.
 
         .. pydrake_system::
 
@@ -163,13 +190,14 @@ def TranslationalController_(T):
             - rotational_state
             - target_position (optional)
             - reference (optional)
+            - wind_velocity (with a drag model)
             output_ports:
             - tx_jet
         """
 
         def _construct(self, law=None, mass=2.0, gravity=STANDARD_GRAVITY,
                        target_position=(0.0, 0.0, 0.0), target_input=False, thrust_law=None,
-                       reference_input=False, converter=None):
+                       reference_input=False, drag=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.law = (NestedSaturation() if law is None else law).check(gravity)
             for name, value in (("mass", mass), ("gravity", gravity)):
@@ -202,36 +230,76 @@ def TranslationalController_(T):
             self.reference_port = (
                 self.DeclareVectorInputPort("reference", REFERENCE_SIGNAL_SIZE)
                 if self.reference_input else None)
+            self.drag = None if drag is None else drag.check()
+            self.wind_port = (self.DeclareVectorInputPort("wind_velocity", 3)
+                              if self.drag is not None else None)
+            self.num_integral = int(getattr(self.law, "integral_states", 0))
+            if self.num_integral:
+                self.DeclareContinuousState(self.num_integral)
+            tickets = {self.all_input_ports_ticket()}
+            if self.num_integral:
+                tickets.add(self.all_state_ticket())
             self.DeclareVectorOutputPort("tx_jet", 18, self._calc,
-                                         prerequisites_of_calc={self.all_input_ports_ticket()})
+                                         prerequisites_of_calc=tickets)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.law, other.mass, other.gravity, other.target_position,
                             other.target_input, other.thrust_law, other.reference_input,
-                            converter=converter)
+                            other.drag, converter=converter)
 
         def runtime_parameters(self):
             """The controller's m and g, xbar and the law's gains (``law.K1``, ...) now:
             run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
             return {**float_values(self, ("mass", "gravity", "target_position")),
-                    **law_parameters("law", self.law)}
+                    **law_parameters("law", self.law),
+                    **({} if self.drag is None else law_parameters("drag", self.drag))}
 
         def use_runtime_parameters(self, values):
             """Compute the jet with these values (the symbolic clone of the trace)."""
             set_attributes(self, own(values))
             self.law = with_law_parameters("law", self.law, values)
+            if self.drag is not None:
+                self.drag = with_law_parameters("drag", self.drag, values)
 
-        @symbolic_quiet(T)
-        def _calc(self, context, output):
+        def set_integral(self, context, zeta):
+            """Write the integrator state zeta (``law.integral_states`` numbers)."""
+            context.SetContinuousState(np.asarray(zeta, dtype=float).reshape(-1))
+
+        def _errors(self, context):
+            """(x, v, xbar, reference jet or None) at ``context``."""
             xv = self.translational_port.Eval(context)
-            rw = self.rotational_port.Eval(context)
             xbar = (self.target_port.Eval(context) if self.target_input
                     else self.target_position)
             ref = (reference_jet(self.reference_port.Eval(context)) if self.reference_input
                    else None)
+            return xv[0:3], xv[3:6], xbar, ref
+
+        def _integral(self, context):
+            if not self.num_integral:
+                return None
+            return context.get_continuous_state_vector().CopyToVector()
+
+        @symbolic_quiet(T)
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            if not self.num_integral:
+                return
+            x, v, xbar, ref = self._errors(context)
+            e = x - (xbar if ref is None else ref[0])
+            dz = self.law.integral_rate(e, v, self._integral(context),
+                                        None if ref is None else ref[1:])
+            derivatives.get_mutable_vector().SetFromVector(dz)
+
+        @symbolic_quiet(T)
+        def _calc(self, context, output):
+            x, v, xbar, ref = self._errors(context)
+            rw = self.rotational_port.Eval(context)
+            wind = None
+            if self.wind_port is not None and self.wind_port.HasValue(context):
+                wind = self.wind_port.Eval(context)
             output.SetFromVector(translational_jet(
-                self.law, xv[0:3], xv[3:6], xbar, rw[0:9].reshape(3, 3), rw[9:12],
-                self.mass, self.gravity, self.thrust_law, ref))
+                self.law, x, v, xbar, rw[0:9].reshape(3, 3), rw[9:12],
+                self.mass, self.gravity, self.thrust_law, ref, self._integral(context),
+                self.drag, wind))
 
     return Impl
 

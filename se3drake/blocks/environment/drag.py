@@ -99,6 +99,14 @@ def smooth_speed(v, eps):
     return q / (np.sqrt(q + eps * eps) + eps)
 
 
+def _thrust_factor_rate(u1, du1, k, mg):
+    """dk/dt = du1 / (2 m g k) of ``k = sqrt(max(u1, 0) / (m g))`` (0 where u1 <= 0),
+    the division evaluated only where it is defined."""
+    if isinstance(u1, sym.Expression) or isinstance(du1, sym.Expression):
+        return sym.if_then_else(u1 > 0.0, du1 / (2.0 * mg * k), 0.0 * du1)
+    return du1 / (2.0 * mg * k) if u1 > 0.0 else 0.0 * du1
+
+
 def _positive_part(x):
     if isinstance(x, sym.Expression):
         return sym.max(x, 0.0)
@@ -212,9 +220,56 @@ class Drag:
         F = 0.0 * v_rel
         if np.any(self.rotor_matrix() > 0):
             F = F + self.rotor_force(v_rel, R, k)
-        if np.any(self.quadratic_areas() > 0) and self.rho > 0 and self.cd > 0:
+        if self._has_body_drag():
             F = F + self.body_force(v_rel, R)
         return F
+
+    def _has_body_drag(self):
+        return bool(np.any(self.quadratic_areas() > 0) and self.rho > 0 and self.cd > 0)
+
+    def force_rate(self, v_rel, a_rel, R, Omega, u1=None, du1=None, mass=1.0,
+                   gravity=STANDARD_GRAVITY):
+        """dF/dt (N/s) of :meth:`force` along a motion: the airspeed ``v_rel`` changing at
+        ``a_rel`` (the acceleration minus the wind's rate), the attitude at
+        ``dR/dt = R S(Omega)`` (Omega in the body frame) and, thrust-scaled, the thrust
+        at ``du1``.  Exact, any scalar type (the translational jet's drag model,
+        :func:`se3drake.blocks.control.systems.translational_jet`)::
+
+            F_rotor' = -k' R D vb - k R (Omega x D vb) - k R D vb',  vb = R^T v_rel,
+                       vb' = R^T a_rel - Omega x vb,  k' = du1 / (2 m g k)
+            F_body'  = -c (s' R A vb + s R (Omega x A vb) + s R A vb'),
+                       s' = v_rel . a_rel / sqrt(|v_rel|^2 + eps^2)
+
+        (``c = rho C_d / 2``, A the per-axis areas; the isotropic form is
+        ``-c A (s' v_rel + s a_rel)``)."""
+        v_rel, a_rel = np.asarray(v_rel), np.asarray(a_rel)
+        vb = R.T @ v_rel
+        dvb = R.T @ a_rel - np.cross(Omega, vb)
+        dF = 0.0 * v_rel
+        if np.any(self.rotor_matrix() > 0):
+            d = self.__dict__.get("_traced_rotor")
+            if d is None:
+                d = np.asarray(self.rotor_drag, dtype=float).reshape(3)
+            k, dk = 1.0, 0.0
+            if self.uses_control():
+                k = self.thrust_factor(u1, mass, gravity)
+                dk = _thrust_factor_rate(u1, du1, k, mass * gravity)
+            Dvb = d * vb
+            dF = dF - R @ (dk * Dvb + k * np.cross(Omega, Dvb) + k * (d * dvb))
+        if self._has_body_drag():
+            a = self.quadratic_areas()
+            c = 0.5 * float(self.rho) * float(self.cd)
+            eps = float(self.smoothing)
+            q = v_rel[0] * v_rel[0] + v_rel[1] * v_rel[1] + v_rel[2] * v_rel[2]
+            s = smooth_speed(v_rel, eps)
+            ds = (v_rel[0] * a_rel[0] + v_rel[1] * a_rel[1] + v_rel[2] * a_rel[2]) \
+                / np.sqrt(q + eps * eps)
+            if self.isotropic():
+                dF = dF - (c * a[0]) * (ds * v_rel + s * a_rel)
+            else:
+                Avb = a * vb
+                dF = dF - c * (R @ (ds * Avb + s * np.cross(Omega, Avb) + s * (a * dvb)))
+        return dF
 
 
 @template_system("AerodynamicDrag_")

@@ -137,7 +137,9 @@ DRAG = {"/drag": "{rotor_drag: [0.3, 0.3, 0.0]}"}
 #: {(kind, path text): {tag: Case}}.
 CASES = {
     ("position", "translational"): {"NestedSaturation": Case("!NestedSaturation {}"),
-                                    "SaturatedPD": Case("!SaturatedPD {}")},
+                                    "SaturatedPD": Case("!SaturatedPD {}"),
+                                    "IntegralNestedSaturation":
+                                        Case("!IntegralNestedSaturation {}")},
     ("position", "extraction"): EXTRACTIONS,
     ("position", "extraction(!RotationExtraction).heading"): HEADINGS,
     ("position", "tracker"): TRACKERS,

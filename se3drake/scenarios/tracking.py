@@ -418,6 +418,19 @@ def controller_value(sc: Scenario, name: str):
     return getattr(sc.vehicle, name) if value is None else value
 
 
+def model_offset(sc) -> Tuple[float, np.ndarray]:
+    """(rho, delta) at hover: the controller's mass over the vehicle's, and the constant
+    acceleration (controller's units) its model of mass and gravity misses,
+    ``delta = (m g / m_c - g_c) e3``; (1, 0) for an exact model (or an object without a
+    ``controller_model``)."""
+    cm = getattr(sc, "controller_model", None)
+    if cm is None or (cm.mass is None and cm.gravity is None):
+        return 1.0, np.zeros(3)
+    m, g = float(sc.vehicle.mass), float(sc.vehicle.gravity)
+    mc, gc = (float(controller_value(sc, k)) for k in ("mass", "gravity"))
+    return mc / m, np.array([0.0, 0.0, m * g / mc - gc])
+
+
 def load_robustness(path=None, *, data=None) -> Tuple[Scenario, RobustnessSpec]:
     """(scenario, spec) of a scenario file with an optional ``robustness:`` key
     (or of the YAML text ``data``); the spec is checked on its own (the checks

@@ -39,8 +39,7 @@ from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.core.errors import InputError
 from se3drake.core.geometry import hat, quat_multiply
 from se3drake.run.simulate import build
-from se3drake.scenarios.tracking import target_function
-from se3drake.scenarios.tracking import Scenario, validate
+from se3drake.scenarios.tracking import Scenario, model_offset, target_function, validate
 from se3drake.scenarios.validation import _walk
 
 
@@ -193,7 +192,8 @@ def loop_bases(loop, context, attitude, estimate=None):
                      ("bias_estimate", range(k + 3, k + 6))]
         else:
             Tp, Np = np.eye(m), np.zeros((m, 0))
-            names = [(sys.get_name(), range(k, k + m))]
+            names = [("integral" if sys is loop.translational else sys.get_name(),
+                      range(k, k + m))]
         Tf = np.zeros((n, Tp.shape[1]))
         Tf[sl, :] = Tp
         Nf = np.zeros((n, Np.shape[1]))
@@ -256,7 +256,16 @@ def _predicted_poles(scenario: Scenario, J):
     kp, kd = law.linear_gains()
     poles = []
     drag = getattr(scenario, "drag", None)
-    if drag is not None and np.any(np.asarray(drag.rotor_drag, dtype=float) != 0):
+    if hasattr(law, "linear_matrix"):       # integral action: (e, e_v, z) per axis
+        C = None
+        if drag is not None and np.any(np.asarray(drag.rotor_drag, dtype=float) != 0):
+            Rbar = np.asarray(scenario.extraction.check().hover_attitude(
+                np.asarray(scenario.target_position, dtype=float)), float).reshape(3, 3)
+            C = Rbar @ np.diag(np.asarray(drag.rotor_drag, dtype=float)) @ Rbar.T \
+                / float(scenario.vehicle.mass)
+        rho, delta = model_offset(scenario)
+        poles += list(np.linalg.eigvals(law.linear_matrix(rho, delta, C)))
+    elif drag is not None and np.any(np.asarray(drag.rotor_drag, dtype=float) != 0):
         # Linear rotor drag at hover, -Rbar D Rbar^T v / m (the quadratic term and the
         # thrust scaling are flat at v = 0): e'' = -kp e - (kd + Rbar D Rbar^T / m) e'.
         # Exact for the point mass; the loop's horizontal poles also feel the drag the
@@ -317,9 +326,17 @@ def linearizable(scenario):
                               np.any(np.asarray(getattr(cm, k), dtype=float)
                                      != np.asarray(getattr(scenario.vehicle, k), dtype=float))
                               for k in ("mass", "gravity")):
-        return ("the controller's model of mass or gravity (controller_model) differs from "
-                "the vehicle's: hover at the target is not an equilibrium (the loop settles "
-                "with an offset; see final_position_error_m of `se3drake simulate`)")
+        law = scenario.translational
+        if not hasattr(law, "equilibrium_integral"):
+            return ("the controller's model of mass or gravity (controller_model) differs "
+                    "from the vehicle's: hover at the target is not an equilibrium (the loop "
+                    "settles with an offset; see final_position_error_m of `se3drake "
+                    "simulate`)")
+        try:                # integral action holds the thrust error at the target
+            law.equilibrium_integral(model_offset(scenario)[1])
+        except ValueError as e:
+            return (f"the controller's model of mass or gravity (controller_model) differs "
+                    f"from the vehicle's and the integral cannot hold it with no offset: {e}")
     ref = getattr(scenario, "reference", None)
     if ref is not None and not isinstance(ref, Hover):
         return (f"tracks a moving reference (!{type(ref).__name__}): a tracking loop has "
@@ -373,8 +390,16 @@ def set_equilibrium(scenario: Scenario, loop, context):
     ``plant_state``, ``attitude`` (native), ``rotation`` (Rbar), ``actuator_state``
     and ``estimate`` (R_hat or None).
     """
-    return set_hover(loop, context, equilibrium_state(scenario, loop.plant, loop.extraction.law),
+    info = set_hover(loop, context, equilibrium_state(scenario, loop.plant,
+                                                      loop.extraction.law),
                      _gyro_bias(scenario))
+    law = loop.translational.law
+    if getattr(loop.translational, "num_integral", 0):
+        z = np.asarray(law.equilibrium_integral(model_offset(scenario)[1]), dtype=float)
+        loop.translational.set_integral(loop.translational.GetMyContextFromRoot(context), z)
+        info["integral"] = z
+    return info
+
 
 
 def set_hover(loop, context, state, gyro_bias):
@@ -517,6 +542,8 @@ def _linearized_report(name, loop, ctx, eq, check, predict, equilibrium_tol):
         equilibrium["bias_estimate"] = eq["bias_estimate"].tolist()
     if eq["actuator_state"] is not None:
         equilibrium["actuator_state"] = eq["actuator_state"].tolist()
+    if eq.get("integral") is not None:
+        equilibrium["integral"] = eq["integral"].tolist()
     out = {
         "scenario": name,
         "representation": plant.representation,

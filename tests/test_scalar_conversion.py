@@ -132,6 +132,17 @@ def test_translational_controller_converts(law):
     assert np.allclose(y, tx_jet(law))
 
 
+def test_translational_controller_with_integral_action_converts():
+    """The integrator's state (and its time derivative) convert with the jet, inside MI
+    and past it (where the leak acts)."""
+    law = s.IntegralNestedSaturation()
+    tr = s.TranslationalController(law, M, G, TARGET)
+    assert tr.num_continuous_states() == 3
+    for z in ([0.0, 0.0, 0.0], [0.4, -0.9, 1.6]):      # 1.6 > MI: the leak acts
+        check_conversions(tr, {"inputs": [("translational_state", XV),
+                                          ("rotational_state", RW)], "state": z})
+
+
 def test_translational_controller_with_target_input_converts():
     tr = s.TranslationalController(s.NestedSaturation(), M, G, target_input=True)
     y = check_conversions(tr, {"inputs": [("translational_state", XV),

@@ -22,7 +22,8 @@ DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 CHOSEN = ["thesis/fig6_4_coaxial_hil_filter", "thesis/fig5_3_rotation_upright_disturbed",
           "tracking/waypoints_box", "tracking/figure_eight", "tracking/circle_r10_v3",
           "quadrotor_hover", "satellite_reposition", "thesis/fig3_4_path_circle_alpha3",
-          "formation/triangle_leader_follower", "formation/line_with_link_delay"]
+          "formation/triangle_leader_follower", "formation/line_with_link_delay",
+          "design/crazyflie_wind_integral"]
 
 
 def _tags(text):

@@ -438,6 +438,10 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
     out = _linearized_report(scenario.name, loop, ctx, eq,
                              lambda M, what: check_finite(M, what, scenario),
                              lambda: predicted_poles(sc, loop.plant.inertia), equilibrium_tol)
+    if out["predicted_eigenvalues"] is not None and hasattr(sc.translational, "linear_matrix"):
+        out["prediction"] = out["prediction"].replace("poles per axis (s^2 + k_d s + k_p)", (
+            "error dynamics with the integrator per axis (s^3 + a (K2 + K1/K2) s^2 + a (K1 + "
+            "K_I/K2) s + a K_I, a = rho sigma2'(z*); exact for an exact model only)"))
     if removed:
         out["removed_for_analysis"] = removed
     if eq["estimate"] is not None:

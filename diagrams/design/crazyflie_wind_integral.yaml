@@ -45,8 +45,7 @@ simulation:
   accuracy: 1.0e-4
   max_step: 0.05
   log_period: 0.01
-wind: !ConstantWind
-  velocity: [3.0, 0.0, 0.0]
+wind: !ConstantWind {velocity: [3.0, 0.0, 0.0]}
 # The controller's drag model: the vehicle file's rotor drag (the same coefficients as the
 # plant's here; they may differ).  The translational jet differentiates the model with it,
 # reading the wind, so at rest in the wind Omega_d = 0 and the law asks for the drag force

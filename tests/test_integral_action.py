@@ -399,3 +399,22 @@ def test_compiled_backend_equals_the_diagram_with_the_integrator():
     b = run(sc, duration=3.0, progress=False, backend="compiled")
     assert b.backend == "compiled" and a.steps == b.steps
     assert np.max(np.abs(a.state - b.state)) < 1e-9
+
+
+def test_delay_margin_handles_the_integrator_states(tmp_path):
+    """Chapter 6's sampled-data loop (Figure 6.3, hardware in the loop) with a small
+    integral: the open loop at the hold has the integrator's states, the margin is
+    found and is a little smaller than (5.1)'s (the price of the integral's phase lag)."""
+    path = DIAGRAMS / "thesis" / "fig6_3_coaxial_hil.yaml"
+    text = path.read_text()
+    plain = s.delay_margin(path, simulate=False).max_stable_delay_s
+    law = ("translational: !IntegralNestedSaturation\n  M1: [1.0, 1.0, 1.0]\n"
+           "  M2: [3.0, 3.0, 3.0]\n  K1: [0.2, 0.2, 0.2]\n  K2: [0.2, 0.2, 0.2]\n"
+           "  KI: [0.01, 0.01, 0.01]\n  MI: [0.5, 0.5, 0.5]\n")
+    start = text.index("translational: !NestedSaturation")
+    end = text.index("\n", text.index("K2:", start)) + 1
+    mine = tmp_path / "fig6_3_integral.yaml"
+    mine.write_text(text[:start] + law + text[end:])
+    r = s.delay_margin(mine, simulate=False)
+    assert r.stable_at_scenario_delay
+    assert 0.5 * plain < r.max_stable_delay_s < plain

@@ -25,6 +25,7 @@ from se3drake.blocks.environment.drag import Drag
 from se3drake.core.geometry import E3, so3_exp
 from se3drake.run.simulate import build, configure_simulator, initialize_context
 from se3drake.scenarios.tracking import load_scenario
+from se3drake.studies.robustness_predictions import attitude_bias_factor
 from test_integral_action import TRACKERS, LoopProbe, assert_match
 from test_scalar_conversion import check_conversions
 
@@ -188,6 +189,12 @@ def test_kappa_is_one_when_the_model_knows_the_drag():
     assert k0 > 1.05
     assert k1 == pytest.approx(1.0, abs=1e-6)
     assert e1 < e0                     # the law asks less, so the offset is smaller
+    # a model with half the drag misses half the force: kappa - 1 halves, as predicted
+    half = KAPPA.format(model="controller_model: {drag: {rotor_drag: [0.15, 0.15, 0.0]}}")
+    k2, e2 = _kappa(half)
+    assert k2 - 1.0 == pytest.approx(0.5 * (k0 - 1.0), rel=0.05)
+    for text, k, e in ((KAPPA.format(model=""), k0, e0), (half, k2, e2)):
+        assert attitude_bias_factor(load_scenario(data=text), e, 0) == pytest.approx(k, rel=1e-2)
 
 
 def test_translational_controller_with_a_drag_model_converts():

@@ -103,7 +103,12 @@ def attitude_bias_factor(scenario: Scenario, offset: float, axis: int = 0) -> Op
     the controller's model).  Left out: the saturations' curvature, the actuator's
     dynamics, the tilt of the rotor drag.  With the quadrotor file's
     K_R = K_Omega = 5 kappa is about 2; with Section 5.4.1's K_R = 200, K_Omega = 8
-    about 1.04."""
+    about 1.04.
+
+    With a drag-aware feed-forward (``controller_model.drag``, rotor drag ``d_c`` against
+    the plant's ``d``, the force being the rotor drag of the wind) the model at rest
+    misses only ``(1 - d_c/d) F``: ``kappa = 1 + (kappa_0 - 1)(1 - d_c/d)``, 1 for the
+    right model."""
     tk = scenario.tracker
     if not isinstance(tk, ModifiedTrace) or tk.form != "gradient":
         return None
@@ -111,8 +116,13 @@ def attitude_bias_factor(scenario: Scenario, offset: float, axis: int = 0) -> Op
     j = 1 if axis == 0 else 0
     J = float(np.asarray(controller_value(scenario, "inertia"), dtype=float)[j, j])
     k1, k2 = _jet_gains(scenario.translational, offset, axis)
-    return 1.0 + (float(tk.KOmega) * k1 + J * k2) / (float(tk.KR)
-                                                      * (float(a.sum()) - float(a[j])))
+    missed = 1.0
+    model = getattr(getattr(scenario, "controller_model", None), "drag", None)
+    plant = getattr(scenario, "drag", None)
+    if model is not None and plant is not None and float(plant.rotor_drag[axis]) > 0:
+        missed = 1.0 - float(model.rotor_drag[axis]) / float(plant.rotor_drag[axis])
+    return 1.0 + missed * (float(tk.KOmega) * k1 + J * k2) / (
+        float(tk.KR) * (float(a.sum()) - float(a[j])))
 
 
 def corrected_offset(scenario: Scenario, force_per_mass: float, axis: int = 0) -> float:

@@ -4,20 +4,23 @@
 #
 # The wind's rotor drag at rest is d_x w = 6.23e-3 N s/m x 3 m/s = 0.0187 N, 0.69 m/s^2 on 27 g.
 #  * Today's (5.1) with hover_crazyflie's gains (M1 = 1, M2 = 3, K1 = 4, K2 = 2) holds it with
-#    an offset: simulated, 0.369 m downwind after 16 s.
+#    an offset: simulated, 0.369 m downwind after 16 s, 0.355 m after 60 s (0.220 m with the
+#    drag-aware feed-forward below: the law then asks for the force itself, not kappa times it).
 #  * Integral action (same levels and gains, KI = 4, MI = 0.9 < M1): linearised at hover
 #    lambda^3 + 4 lambda^2 + (4 + KI/2) lambda + KI = (lambda + 2)(lambda^2 + 2 lambda + 2); it
 #    holds up to M2 tanh(MI/M2) = 0.87 m/s^2 with no offset, z* = 3 atanh(0.69/3) = 0.70.
 #    |T_d| stays inside hover_crazyflie's bound 0.364 N (under the rotors' 0.45 N) for every
-#    integrator state: z is inside sigma2.
+#    integrator state: z is inside sigma2.  `se3drake linearize`: asymptotically stable, spectral
+#    abscissa -0.886 1/s (the wind removed: hover in still air; the rotor lag and the drag's
+#    damping move the designed poles).
 #  * Without the drag-aware feed-forward (no controller_model.drag) the jet differentiates a
 #    model without drag: at rest the model accelerates at the drag force over m, Omega_d is
 #    not zero and the attitude settles off R_d, so the law must ask kappa times the force;
 #    with these soft attitude gains that pushes z past MI (the leak acts): simulated offset
-#    0.023 m.  With it: 2.6e-8 m after 24 s, under 1e-5 m after 16 s.
+#    0.023 m.  With it: 3.2e-5 m after 16 s (this file), 3e-15 m after 60 s.
 # Run: se3drake simulate design/crazyflie_wind_integral --out out/crazyflie_wind_integral
 name: crazyflie_wind_integral
-description: "Crazyflie 2.0 with its rotors in a 3 m/s wind: integral action and a drag-aware feed-forward remove the offset (0.37 m with (5.1))."
+description: "Crazyflie 2.0 with its rotors in a 3 m/s wind: integral action and a drag-aware feed-forward remove the offset (0.36 m with (5.1))."
 vehicle: crazyflie              # diagrams/vehicles/crazyflie.yaml: mass, inertia, rotors (every number sourced there)
 initial:
   position: [1.0, -1.0, 0.0]

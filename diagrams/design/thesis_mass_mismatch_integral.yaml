@@ -5,7 +5,8 @@
 # The mismatch is a constant vertical acceleration the law does not model: with rho = m_c/m
 # = 1.2 the hover thrust m_c g is too large by (m/m_c - 1) g = -1.635 m/s^2 (controller's units).
 #  * Today's (5.1) with Table 5.2's gains settles where its position term supplies it:
-#    e3 = (M1/K1) atanh((M2/M1) atanh(1.635/M2)) = 2.58 m above the target (simulated: 2.577 m).
+#    e3 = (M1/K1) atanh((M2/M1) atanh(1.635/M2)) = 2.50 m above the target (simulated, with
+#    translational: !NestedSaturation {} in this file: 2.50 m, tests/test_integral_action.py).
 #  * Here the integral holds it with no offset: z3* = M23 atanh(1.635/M23) = 1.68 < MI3 = 2.6,
 #    inside the integral's authority M23 tanh(MI3/M23) = 2.45 m/s^2.  The vertical levels are
 #    raised to have that room (M13 = 2.8 < M23/2 = 3, M23 = 6 < g, MI3 < M13); the horizontal
@@ -17,7 +18,7 @@
 #  requires < 1e-3 m).
 # Run: se3drake simulate design/thesis_mass_mismatch_integral --out out/thesis_mass_mismatch_integral
 name: thesis_mass_mismatch_integral
-description: "Thesis vehicle with a 20 % mass mismatch (the controller believes 2.4 kg): integral action removes the 2.6 m offset of (5.1)."
+description: "Thesis vehicle with a 20 % mass mismatch (the controller believes 2.4 kg): integral action removes the 2.5 m offset of (5.1)."
 vehicle:
   mass: 2.0
   inertia: [[1.2416, 0.0, 0.0], [0.0, 1.2416, 0.0], [0.0, 0.0, 1.2416]]

@@ -109,10 +109,13 @@ class CompiledIntegrator:
             from the diagram's wiring (the compiled block's outputs).
         finite: the state entries checked finite between boundaries (default: the
             plant's state).
+        target: a compiled output (``block.port``, exposed by the loop) whose first
+            three entries are the divergence check's target at the check's time (a
+            moving reference's x_d(t)); None: the constant ``target`` of :meth:`start`.
     """
 
     def __init__(self, loop, simulation, loggers: Dict[str, Any],
-                 finite: Optional[Sequence[int]] = None):
+                 finite: Optional[Sequence[int]] = None, target: Optional[str] = None):
         self.loop = loop
         self.plan = plan = loop.plan
         self.fns = fns = loop.system.functions
@@ -158,7 +161,17 @@ class CompiledIntegrator:
         self._cfg_tail = ([len(funs)] + funs + [len(whole)] + whole
                           + [len(finite)] + finite)
         self.period = period
-        biggest = max([fns.size[names[k]] for k in funs] + [1])
+        self._target_fn = -1
+        if target is not None:
+            out = next((o for o in plan["outputs"] if o["name"] == target), None)
+            if out is None or out.get("whole_state") or fns.size[out["function"]] < 3:
+                raise ValueError(f"the compiled loop has no output {target!r} of at least "
+                                 "three entries")
+            self._target_fn = names.index(out["function"])
+            funs_sized = funs + [self._target_fn]
+        else:
+            funs_sized = funs
+        biggest = max([fns.size[names[k]] for k in funs_sized] + [1])
         self._work = np.zeros(5 * n + biggest)
         self._st = np.zeros(ST_SIZE)
         self._x = np.zeros(n)
@@ -171,28 +184,39 @@ class CompiledIntegrator:
         self._run = fns.run
 
     # -- a run ---------------------------------------------------------------------------
-    def run(self, x0, boundaries: Sequence[float], *, position: bool = True,
-            target=None, bound: float = math.inf, stop_on_divergence: bool = True,
-            max_wall_time: Optional[float] = None, watch_max_steps: Optional[int] = None,
-            boundary_max_steps: Optional[int] = None, max_log_memory: float = math.inf,
-            pause: bool = False, expected_rows: Optional[int] = None) -> Outcome:
-        """Integrate from t = 0, ``x0``, through each ``AdvanceTo`` boundary in turn.
+    def run(self, x0, boundaries: Sequence[float], **settings) -> Outcome:
+        """Integrate from t = 0, ``x0``, through each ``AdvanceTo`` boundary in turn
+        (the keywords of :meth:`start`); the :class:`Outcome`."""
+        return self._outcome(self.start(x0, boundaries, **settings))
+
+    def start(self, x0, boundaries: Sequence[float], *, position: bool = True,
+              target=None, bound: float = math.inf, stop_on_divergence: bool = True,
+              max_wall_time: Optional[float] = None, watch_max_steps: Optional[int] = None,
+              boundary_max_steps: Optional[int] = None, max_log_memory: float = math.inf,
+              pause: bool = False, pause_every: float = 0.0,
+              expected_rows: Optional[int] = None) -> int:
+        """:meth:`run` returning only the runner's code (:meth:`outcome` reads the rest).
 
         The watch: ``position`` (the plant's position checked finite and, with a
-        ``target`` (3,), against ``bound``), ``stop_on_divergence``, ``max_wall_time``
-        (s), ``watch_max_steps`` (RunWatch's ``max_steps``), ``max_log_memory`` (bytes);
-        ``boundary_max_steps``: more steps than this at a boundary stops the run
-        (:data:`STEP_BUDGET`, the Monte Carlo's budget).  ``pause`` returns at every
-        boundary (:data:`PAUSED`; :meth:`resume` goes on)."""
+        ``target`` (3,) or the integrator's target output, against ``bound``),
+        ``stop_on_divergence``, ``max_wall_time`` (s), ``watch_max_steps`` (RunWatch's
+        ``max_steps``), ``max_log_memory`` (bytes); ``boundary_max_steps``: more steps
+        than this at a boundary stops the run (:data:`STEP_BUDGET`, the Monte Carlo's
+        budget).  ``pause`` returns at a boundary (:data:`PAUSED`; :meth:`resume` or
+        :meth:`proceed` goes on): at every one, or with ``pause_every`` > 0 at the first
+        one reached that many wall seconds after the call began (a caller showing
+        progress or waiting for Ctrl-C; the steps are the same either way)."""
         tgt = np.zeros(3) if target is None else np.asarray(target, dtype=float)
         wms = math.inf if not watch_max_steps else float(watch_max_steps)
+        checked = target is not None or self._target_fn >= 0
         cfg = self._cfg_head + [
             float(self.plant_index[0]) if position else -1.0, *map(float, tgt),
-            float(bound) if target is not None else math.inf,
+            float(bound) if checked else math.inf,
             1.0 if stop_on_divergence else 0.0,
             math.inf if not max_wall_time or max_wall_time <= 0 else float(max_wall_time),
             wms, math.inf if boundary_max_steps is None else float(boundary_max_steps),
-            float(self.log_row_bytes), float(max_log_memory)] + self._cfg_tail
+            float(self.log_row_bytes), float(max_log_memory)] + self._cfg_tail + [
+            max(float(pause_every), 0.0), float(self._target_fn)]
         self._cfg = np.asarray(cfg, dtype=float)
         self._bounds = np.asarray(boundaries, dtype=float)
         st = self._st
@@ -205,7 +229,7 @@ class CompiledIntegrator:
         if self._log.shape[0] < rows:
             self._log = np.zeros((rows, self.row_size))
         self._pause = pause
-        return self.resume()
+        return self.proceed()
 
     def _guess_rows(self, T):
         if self.period > 0:
@@ -214,6 +238,10 @@ class CompiledIntegrator:
 
     def resume(self) -> Outcome:
         """Go on from where the last call returned (after :data:`PAUSED`)."""
+        return self._outcome(self.proceed())
+
+    def proceed(self) -> int:
+        """:meth:`resume` returning only the runner's code."""
         ffi = self._ffi
         cfgp = ffi.cast("double*", self._cfg.ctypes.data)
         bp = ffi.cast("double*", self._bounds.ctypes.data)
@@ -227,7 +255,22 @@ class CompiledIntegrator:
             grown = np.zeros((2 * self._log.shape[0] + 16, self.row_size))
             grown[:self._log.shape[0]] = self._log
             self._log = grown
+        return code
+
+    def outcome(self, code: int = PAUSED) -> Outcome:
+        """The :class:`Outcome` of the run as it is now (``code``: what the runner
+        returned; after a Ctrl-C caught between calls, :data:`PAUSED`)."""
         return self._outcome(code)
+
+    @property
+    def time(self) -> float:
+        """The time the run has reached."""
+        return float(self._st[0])
+
+    @property
+    def watch_steps(self) -> int:
+        """The monitor's step count so far."""
+        return int(self._st[3])
 
     def _outcome(self, code) -> Outcome:
         st = self._st

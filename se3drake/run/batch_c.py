@@ -44,7 +44,11 @@ log-memory budget.  The messages are written in Python from the codes below.
        to a row, after t and the whole-state entries below)
     then W and W state indices (entries of x logged in a row after t, before the
     functions' outputs), then L and L state indices (the entries checked finite
-    between boundaries: the plant's state)
+    between boundaries: the plant's state), then
+    P: with ``pause``, return at a boundary only once P wall seconds have passed since
+       the call began (0: at every boundary; the steps do not depend on it)
+    G: the function whose first three outputs are the divergence check's target at
+       the check's time (a moving reference x_d(t)), or -1 (the constant 6..8)
 
 ``st`` (the run's state, kept between calls so a run is resumed)::
 
@@ -104,15 +108,21 @@ static int se3_eval(int k, double t, const double* x, int n, double* z, double* 
   return se3_functions[k](z, y, g);
 }
 
-/* The watch's check (RunWatch.check): 0 or the return code of a stop. */
+/* The watch's check (RunWatch.check): 0 or the return code of a stop.  ``tf``: the
+   function giving the target at t (-1: the constant cfg[6..8]), evaluated into y. */
 static int se3_check(const double* cfg, double* st, const double* x, double t,
-                     double wall0) {
+                     double wall0, int tf, double* z, double* y, double* g) {
   const int pos = (int)cfg[5];
   if (cfg[12] - st[3] < 64.0) st[6] = 0.0;   /* near the step budget: every step */
   if (pos >= 0 && isnan(st[8])) {
     const double* p = x + pos;
     if (!(isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]))) return 3;
-    const double a = p[0] - cfg[6], b = p[1] - cfg[7], c = p[2] - cfg[8];
+    const double* q = cfg + 6;
+    if (tf >= 0) {
+      if (se3_eval(tf, t, x, SE3_NUM_STATES, z, y, g)) { y[0] = y[1] = y[2] = NAN; }
+      q = y;
+    }
+    const double a = p[0] - q[0], b = p[1] - q[1], c = p[2] - q[2];
     const double e = sqrt(a * a + b * b + c * c);
     if (e > cfg[9]) {
       st[8] = t;
@@ -147,6 +157,9 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
   double g[1] = {0.0};
   int row_size = 1 + nwhole;
   for (int f = 0; f < nfun; ++f) row_size += se3_function_sizes[(int)funs[f]];
+  const int nfinite = (int)cfg[18 + nfun + nwhole];
+  const double pause_every = cfg[19 + nfun + nwhole + nfinite];
+  const int tf = (int)cfg[20 + nfun + nwhole + nfinite];
   const double wall0 = se3_wall();
   int code = 0;
 
@@ -323,7 +336,7 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
       /* the monitor */
       st[3] += 1.0;
       if (!(((long)st[3]) & (long)st[6])) {
-        code = se3_check(cfg, st, x, t, wall0);
+        code = se3_check(cfg, st, x, t, wall0, tf, z, y, g);
         if (code) goto done;
       }
       if (t >= boundary) break;
@@ -337,9 +350,9 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
         if (!isfinite(x[(int)sidx[i]])) { code = 8; goto done; }
     }
     if (st[2] > cfg[13]) { code = 9; goto done; }
-    code = se3_check(cfg, st, x, st[0], wall0);
+    code = se3_check(cfg, st, x, st[0], wall0, tf, z, y, g);
     if (code) goto done;
-    if (pause && b + 1 < nb) { code = 11; goto done; }
+    if (pause && b + 1 < nb && se3_wall() - wall0 >= pause_every) { code = 11; goto done; }
   }
   code = 0;
 done:

@@ -18,11 +18,13 @@ from se3drake.blocks.estimation.complementary_filter import ComplementaryFilter
 from se3drake.blocks.reference.trajectory import ReferenceTrajectory
 from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
+from se3drake.core.geometry import euler_to_rotation
 from se3drake.core.limits import check_duration
 from se3drake.core.parameters import without_runtime_values
 from se3drake.loops.position_loop import build_position_loop
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
+from se3drake.run.compiled_run import check_stepper, fallback_notice, keep, stepper_for
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.tracking import (InitialCondition, Scenario, dump_scenario,
@@ -226,11 +228,14 @@ class RunResult:
     requested_duration: Optional[float] = None
     #: when the position error first passed the divergence bound (s), or None.
     diverged_at: Optional[float] = None
+    #: ``compiled`` (the compiled integrator, :mod:`se3drake.run.compiled_run`) or
+    #: ``drake`` (Drake's Simulator): what stepped the loop.
+    stepper: str = "drake"
 
 
 def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional[bool] = None,
         stream=None, backend: Optional[str] = None, partial: bool = False,
-        max_wall_time: Optional[float] = None) -> RunResult:
+        max_wall_time: Optional[float] = None, stepper: Optional[str] = None) -> RunResult:
     """Simulate a scenario.
 
     Args:
@@ -241,6 +246,13 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
             Ctrl-C) returns what it logged with ``status`` ``stopped``, ``diverged`` or
             ``interrupted`` and the reason, instead of raising.
         max_wall_time: overrides ``scenario.simulation.max_wall_time`` (s).
+        stepper: ``compiled`` (the default: the compiled integrator, no Python per step,
+            :mod:`se3drake.run.compiled_run`; the same steps, states and logs as Drake's
+            Simulator) or ``drake`` (Drake's Simulator).  A loop the compiled integrator
+            does not run (another integrator, noise sources or holds feeding the loop,
+            the diagram backend, no C compiler) runs on Drake's Simulator: silently by
+            default, with a one-line notice on stderr when ``stepper="compiled"`` was
+            given.
     Raises:
         SingularConfigurationError: (without ``partial``) a stage met a singular
             configuration, the state stopped being finite, or the run diverged or ran
@@ -249,57 +261,114 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
     sim = scenario.simulation
     T = float(sim.duration if duration is None else duration)
     check_duration(T, "duration")
-    runner = LoopRunner(scenario, backend)
+    runner = None
+    if check_stepper(stepper) == "compiled":
+        resolved = check_backend(backend or sim.backend)
+        compiled, why, runner = stepper_for(
+            scenario, resolved, lambda expose: LoopRunner(scenario, resolved, expose=expose))
+        if compiled is not None:
+            try:
+                return _run_compiled(scenario, compiled, T, progress, stream, partial,
+                                     max_wall_time)
+            finally:
+                keep(scenario, resolved, compiled)
+        if stepper == "compiled":
+            sys.stderr.write(fallback_notice(why))
+    runner = runner or LoopRunner(scenario, backend)
     loop = runner.loop
     simulator = Simulator(runner.diagram)
     configure_simulator(simulator, sim)
     ctx = simulator.get_mutable_context()
     runner.initialize(ctx)
-    watch = RunWatch(T, position=lambda c: runner.plant_state(c)[0:3],
-                     target=target_function(scenario),
-                     x0=scenario.initial.position, divergence_factor=sim.divergence_factor,
-                     stop_on_divergence=sim.stop_on_divergence,
-                     max_wall_time=sim.max_wall_time if max_wall_time is None else max_wall_time,
-                     max_steps=sim.max_steps, progress=progress, stream=stream,
-                     max_log_memory=sim.max_log_memory)
+    watch = _watch(scenario, T, lambda c: runner.plant_state(c)[0:3], target_function(scenario),
+                   progress, stream, max_wall_time)
     failure = advance(simulator, T, watch, runner.plant_state, chunks=100)
     status, reason, budget = conclude(failure, watch, partial)
     wall = watch.wall
-    res = _collect(scenario, runner, simulator, ctx, loop, wall)
+    logs = {name: (lg.FindLog(ctx).sample_times(), lg.FindLog(ctx).data().T)
+            for name, lg in runner.loggers.items()}
+    res = _collect(scenario, runner, logs, simulator.get_integrator().get_num_steps_taken(),
+                   loop, wall)
     res.requested_duration = T
     res.diverged_at = watch.diverged_at
     res.status, res.status_reason, res.budget = status, reason, budget
     return res
 
 
-def _collect(scenario, runner, simulator, ctx, loop, wall):
-    """The RunResult of what the loggers hold now."""
-    loggers = runner.loggers
-    slog = loggers["state"].FindLog(ctx)
-    ulog = loggers["control"].FindLog(ctx)
-    t = slog.sample_times()
-    S = slog.data().T
-    U = ulog.data().T
+def _watch(scenario, T, position, target, progress, stream, max_wall_time):
+    sim = scenario.simulation
+    return RunWatch(T, position=position, target=target,
+                    x0=scenario.initial.position, divergence_factor=sim.divergence_factor,
+                    stop_on_divergence=sim.stop_on_divergence,
+                    max_wall_time=sim.max_wall_time if max_wall_time is None else max_wall_time,
+                    max_steps=sim.max_steps, progress=progress, stream=stream,
+                    max_log_memory=sim.max_log_memory)
+
+
+def _run_compiled(scenario, compiled, T, progress, stream, partial, max_wall_time):
+    """:func:`run` on the compiled integrator (``compiled``: a
+    :class:`~se3drake.run.compiled_run.CompiledStepper`)."""
+    x0 = compiled.initial_state(scenario)
+    # a constant target is checked in C as such; a moving one through the loop's output
+    target = (np.asarray(scenario.target_position, dtype=float) if scenario.reference is None
+              else target_function(scenario))
+    watch = _watch(scenario, T, lambda c: compiled.runner.plant_state(c)[0:3], target,
+                   progress, stream, max_wall_time)
+    failure, out = compiled.advance(x0, T, watch, chunks=100)
+    status, reason, budget = conclude(failure, watch, partial)
+    res = _collect(scenario, compiled.runner, out.logs, out.steps, compiled.loop, watch.wall)
+    res.requested_duration = T
+    res.diverged_at = watch.diverged_at
+    res.status, res.status_reason, res.budget = status, reason, budget
+    res.stepper = "compiled"
+    return res
+
+
+def _collect(scenario, runner, logs, steps, loop, wall):
+    """The RunResult of the logs (name -> (sample times, data (N, size)))."""
+    t, S = logs["state"]
+    U = logs["control"][1]
     n = min(len(t), U.shape[0])
     t, S, U = t[:n], S[:n], U[:n]
     plant = runner.plant
     with np.errstate(all="ignore"):      # a diverged run's last samples may overflow
-        R = np.array([plant.rotation_from_state(s) for s in S]).reshape(-1, 3, 3)
+        R = rotations(plant, S)
     na = plant.num_states - 9
     extra = {}
-    if "estimator" in loggers:
-        E = loggers["estimator"].FindLog(ctx).data().T
+    if "estimator" in logs:
+        E = logs["estimator"][1]
         m = min(n, E.shape[0])
         t, S, U, R, E = t[:m], S[:m], U[:m], R[:m], E[:m]
         extra["R_hat"] = E[:, 0:9].reshape(-1, 3, 3)
         extra["b_hat"] = E[:, 9:12]
     for key in ("command", "applied_command", "clipped", "actuator_state", "applied_control"):
-        if key in loggers:
-            D = loggers[key].FindLog(ctx)
-            extra[key] = _resample(D.sample_times(), D.data().T, t)
+        if key in logs:
+            ts, D = logs[key]
+            extra[key] = _resample(ts, D, t)
     return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U, wall,
-                     simulator.get_integrator().get_num_steps_taken(), loop, extra,
-                     runner.backend)
+                     int(steps), loop, extra, runner.backend)
+
+
+def rotations(plant, S) -> np.ndarray:
+    """``plant.rotation_from_state`` of every row of ``S`` (N, 3, 3), at once: the same
+    operations in the same order (numpy's 3x3 products, Q.Q summed in index order), so
+    the same numbers."""
+    S = np.asarray(S, dtype=float)
+    A = S[:, plant._att]
+    rep = plant.representation
+    if rep == "rotation_matrix":
+        M = A.reshape(-1, 3, 3)
+        return np.matmul(M, 3.0 * np.eye(3) - np.matmul(M.transpose(0, 2, 1), M)) * 0.5
+    if rep == "quaternion":
+        d = ((A[:, 0] * A[:, 0] + A[:, 1] * A[:, 1]) + A[:, 2] * A[:, 2]) + A[:, 3] * A[:, 3]
+        Q = A * (0.5 * (3.0 - d))[:, None]
+        q = Q[:, 1:4]
+        H = np.zeros((len(Q), 3, 3))
+        H[:, 0, 1], H[:, 0, 2] = -q[:, 2], q[:, 1]
+        H[:, 1, 0], H[:, 1, 2] = q[:, 2], -q[:, 0]
+        H[:, 2, 0], H[:, 2, 1] = -q[:, 1], q[:, 0]
+        return np.eye(3) + 2.0 * Q[:, 0, None, None] * H + 2.0 * np.matmul(H, H)
+    return np.moveaxis(np.asarray(euler_to_rotation(A.T), dtype=float), -1, 0).reshape(-1, 3, 3)
 
 
 def _resample(ts, data, t):

@@ -82,7 +82,7 @@ def _summarize(res: RunResult) -> Dict[str, Any]:
     if len(err) == 0:            # stopped before the first logged sample
         return {"scenario": sc.name, "duration_s": 0.0, "status": res.status,
                 "status_reason": res.status_reason, "reached_target": False,
-                "backend": res.backend}
+                "backend": res.backend, "stepper": getattr(res, "stepper", "drake")}
     settling = settling_time(res.t, err, SETTLING_RADIUS)
     Rbar = hover_attitude(sc)
     tilt = np.degrees(np.arccos(np.clip(res.R[:, 2, 2], -1.0, 1.0)))
@@ -160,7 +160,7 @@ def run_keys(res, simulation) -> Dict[str, Any]:
             "status": res.status, "status_reason": res.status_reason,
             "requested_duration_s": (None if res.requested_duration is None
                                      else float(res.requested_duration)),
-            "backend": res.backend}
+            "backend": res.backend, "stepper": getattr(res, "stepper", "drake")}
 
 
 def _status_summary(res: RunResult, err) -> Dict[str, Any]:

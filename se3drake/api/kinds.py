@@ -25,12 +25,14 @@ above them, in the API layer, with the verbs (:mod:`se3drake.api.verbs`).
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from se3drake.core.errors import InputError
 from se3drake.reports.run_outputs import (write_formation_outputs, write_outputs,
                                           write_path_outputs)
+from se3drake.run.compiled_run import check_stepper, fallback_notice
 from se3drake.run.formation_run import FormationRunResult, run_formation, summarize_formation
 from se3drake.run.path_run import PathRunResult, run_path_scenario, summarize_path
 from se3drake.run.simulate import RunResult, run
@@ -52,6 +54,13 @@ from se3drake.studies.delay_margin import delay_margin_report, parse_scale_gains
 from se3drake.studies.design_check import design_warning
 from se3drake.studies.formation_analysis import delay_margin_formation, linearize_formation
 from se3drake.studies.stability import linearize_scenario
+
+
+def drake_stepper(stepper, what):
+    """A kind that runs on Drake's Simulator only: ``stepper`` checked, and the notice
+    when the compiled stepper was asked for."""
+    if check_stepper(stepper) == "compiled" and stepper is not None:
+        sys.stderr.write(fallback_notice(f"it runs position-loop scenarios, not {what}"))
 
 
 class ScenarioKind:
@@ -86,7 +95,10 @@ class ScenarioKind:
         return ()
 
     def run(self, sc, *, duration=None, backend=None, max_wall_time=None, progress=None,
-            partial=True):
+            partial=True, stepper=None):
+        """Run ``sc``; ``stepper``: ``compiled`` (default) or ``drake``
+        (:func:`se3drake.run.simulate.run`; the kinds other than the position loop run on
+        Drake's Simulator, with a one-line notice when ``compiled`` was asked for)."""
         raise NotImplementedError
 
     def summarize(self, res) -> Dict[str, Any]:
@@ -175,9 +187,9 @@ class PositionLoopKind(ScenarioKind):
         return (w,) if w else ()
 
     def run(self, sc, *, duration=None, backend=None, max_wall_time=None, progress=None,
-            partial=True):
+            partial=True, stepper=None):
         return run(sc, duration=duration, progress=progress, backend=backend,
-                   partial=partial, max_wall_time=max_wall_time)
+                   partial=partial, max_wall_time=max_wall_time, stepper=stepper)
 
     def summarize(self, res):
         return summarize(res)
@@ -259,7 +271,8 @@ class PathFollowingKind(ScenarioKind):
         return (w,) if w else ()
 
     def run(self, sc, *, duration=None, backend=None, max_wall_time=None, progress=None,
-            partial=True):
+            partial=True, stepper=None):
+        drake_stepper(stepper, "path-following scenarios")
         return run_path_scenario(sc, duration=duration, backend=backend, partial=partial,
                                  max_wall_time=max_wall_time, progress=progress,
                                  law=getattr(sc, "_law", None))
@@ -308,7 +321,8 @@ class FormationKind(ScenarioKind):
                 f"graph {sc.graph.kind}) for {T:g} s")
 
     def run(self, sc, *, duration=None, backend=None, max_wall_time=None, progress=None,
-            partial=True):
+            partial=True, stepper=None):
+        drake_stepper(stepper, "formations")
         graph, law = getattr(sc, "_checked", None) or validate_formation(sc,
                                                                          duration=duration)
         return run_formation(sc, duration=duration, backend=backend, partial=partial,

@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import os
+import sys
 from pathlib import Path
 from typing import Any, Dict, Optional, Sequence
 
@@ -36,6 +37,7 @@ from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.core.geometry import euler_to_rotation
 from se3drake.core.limits import check_duration
 from se3drake.loops.position_loop import PositionLoop
+from se3drake.run.compiled_run import check_stepper, fallback_notice
 from se3drake.run.simulate import configure_simulator
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios import library
@@ -130,7 +132,8 @@ def load_vehicle(name_or_path) -> VehicleFile:
 def simulate(scenario_or_loop=None, duration: Optional[float] = None,
              backend: Optional[str] = None, *, initial: Optional[Dict[str, Any]] = None,
              progress: Optional[bool] = None,
-             max_wall_time: Optional[float] = None) -> SimulationResult:
+             max_wall_time: Optional[float] = None,
+             stepper: Optional[str] = None) -> SimulationResult:
     """Simulate a scenario (a path, None: the default, or a loaded scenario) or a
     :class:`~se3drake.loops.position_loop.PositionLoop` built in Python.
 
@@ -142,6 +145,13 @@ def simulate(scenario_or_loop=None, duration: Optional[float] = None,
             the scenario's (a loop: the plant's default, at rest at the origin, level).
         progress: show progress (default: when the run takes more than ~2 s).
         max_wall_time: wall-clock budget (s); a run past it ends with status ``stopped``.
+        stepper: ``compiled`` (default: the compiled integrator, no Python per step; the
+            same steps and numbers as Drake's Simulator) or ``drake`` (Drake's Simulator,
+            the run watch as its monitor).  What the compiled integrator cannot run (noise
+            sources or holds in the loop, an integrator other than runge_kutta3, the
+            diagram backend, path-following and formation scenarios, a loop built in
+            Python) runs on Drake's Simulator, with a one-line notice on stderr when
+            ``stepper="compiled"`` was given.
     Returns:
         :class:`~se3drake.api.results.SimulationResult`; a run that ends early keeps what
         it logged, with ``status`` and ``summary["status_reason"]`` saying why.
@@ -150,6 +160,8 @@ def simulate(scenario_or_loop=None, duration: Optional[float] = None,
         if backend is not None:
             raise ValueError("simulate: backend applies to scenarios; a loop built in "
                              "Python runs its own diagram")
+        if check_stepper(stepper) == "compiled" and stepper is not None:
+            sys.stderr.write(fallback_notice("a loop built in Python runs its own diagram"))
         return _simulate_loop(scenario_or_loop, duration, initial, progress, max_wall_time)
     kind, sc, path = _resolve(scenario_or_loop, duration)
     if initial is not None:
@@ -161,7 +173,7 @@ def simulate(scenario_or_loop=None, duration: Optional[float] = None,
             setattr(sc.initial, key, np.asarray(value, dtype=float).tolist())
         sc.initial.quaternion = None if "attitude" in initial else sc.initial.quaternion
     res = kind.run(sc, duration=duration, backend=backend, max_wall_time=max_wall_time,
-                   progress=progress, partial=True)
+                   progress=progress, partial=True, stepper=stepper)
     summary = kind.summarize(res)
     t, x, v, R, Omega, u = _arrays(res)
     return SimulationResult(t, x, v, R, Omega, u, summary, res.status, kind.name, res)

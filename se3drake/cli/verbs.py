@@ -59,7 +59,8 @@ def _cmd_simulate(args):
         _say("simulate", w)
     print(f"se3drake: {kind.describe(sc, args.duration)}", file=sys.stderr)
     res = kind.run(sc, duration=args.duration, progress=True if args.progress else None,
-                   backend=args.backend, partial=True, max_wall_time=args.max_wall_time)
+                   backend=args.backend, partial=True, max_wall_time=args.max_wall_time,
+                   stepper=args.stepper)
     summary = kind.write(res, out, plots=not args.no_plots, meshcat=args.meshcat)
     # strict JSON, as summary.json (a non-finite number is null, listed in null_values)
     print(strict_json({k: summary.get(k) for k in kind.printed_keys(summary)}), end="")

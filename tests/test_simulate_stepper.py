@@ -9,8 +9,8 @@ Drake's Simulator, bit for bit (se3drake.run.compiled_run).
   below the minimum;
 * a loop it cannot run goes to Drake's Simulator: silently by default, with one line
   when the compiled stepper was asked for;
-* Ctrl-C between chunks gives ``interrupted`` (in-process and through the CLI), and the
-  files of ``se3drake simulate --stepper drake`` and of the default hold the same
+* Ctrl-C between chunks gives ``interrupted`` (in-process and through the CLI), returns
+  to Python between two steps change nothing, and the files of ``se3drake simulate --stepper drake`` and of the default hold the same
   numbers;
 * a kept stepper never serves a scenario changed since (its gains, its start).
 """
@@ -193,6 +193,21 @@ def test_ctrl_c_between_chunks_keeps_what_ran(monkeypatch):
         monkeypatch.setattr(RunWatch, "show", show)
         calls.clear()
         run(sc, duration=100.0, progress=True)
+
+
+def test_returns_between_steps_change_nothing(monkeypatch):
+    """Back in Python at every watch check (every 64 steps) and boundary: the same run."""
+    from se3drake.run.watch import RunWatch
+    monkeypatch.setattr(compiled_run, "PAUSE_EVERY_S", 1e-12)
+    shown = []
+    monkeypatch.setattr(RunWatch, "show", lambda self, t, wall, final=False: shown.append(t))
+    sc = load_scenario(None)
+    b = run(sc, progress=True)
+    boundaries = {20.0 * k / 100 for k in range(1, 101)}
+    inside = [t for t in shown if t not in boundaries]
+    assert len(inside) >= b.steps // 128 and len(shown) >= 100     # (some checks fall on a boundary)
+    a = run(sc, progress=False, stepper="drake")
+    _same_run(a, b)
 
 
 def test_a_kept_stepper_serves_only_an_equal_scenario():

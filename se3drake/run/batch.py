@@ -203,9 +203,10 @@ class CompiledIntegrator:
         ``max_steps``), ``max_log_memory`` (bytes); ``boundary_max_steps``: more steps
         than this at a boundary stops the run (:data:`STEP_BUDGET`, the Monte Carlo's
         budget).  ``pause`` returns at a boundary (:data:`PAUSED`; :meth:`resume` or
-        :meth:`proceed` goes on): at every one, or with ``pause_every`` > 0 at the first
-        one reached that many wall seconds after the call began (a caller showing
-        progress or waiting for Ctrl-C; the steps are the same either way)."""
+        :meth:`proceed` goes on): at every one, or with ``pause_every`` > 0 once that
+        many wall seconds have passed in the call, at the next boundary or watch check
+        (every 64 steps; a caller showing progress or waiting for Ctrl-C; a run resumed
+        between two steps goes on exactly as if it had not returned: the same steps)."""
         tgt = np.zeros(3) if target is None else np.asarray(target, dtype=float)
         wms = math.inf if not watch_max_steps else float(watch_max_steps)
         checked = target is not None or self._target_fn >= 0

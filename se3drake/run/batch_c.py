@@ -45,8 +45,10 @@ log-memory budget.  The messages are written in Python from the codes below.
     then W and W state indices (entries of x logged in a row after t, before the
     functions' outputs), then L and L state indices (the entries checked finite
     between boundaries: the plant's state), then
-    P: with ``pause``, return at a boundary only once P wall seconds have passed since
-       the call began (0: at every boundary; the steps do not depend on it)
+    P: with ``pause``, return only once P wall seconds have passed since the call
+       began, at the next boundary or watch check (0: at every boundary; the steps do
+       not depend on it: a run resumed between two steps goes on as if it had not
+       returned)
     G: the function whose first three outputs are the divergence check's target at
        the check's time (a moving reference x_d(t)), or -1 (the constant 6..8)
 
@@ -65,7 +67,8 @@ Return codes (``st`` and ``x`` hold the time and the state of the event)::
     5 the wall-clock budget               6 the step budget (watch)
     7 the log-memory budget               8 the state stopped being finite (boundary)
     9 more steps than the boundary budget 10 the log is full (call again, more room)
-    11 a boundary reached, returned as asked (``pause``)
+    11 a boundary reached, returned as asked (``pause``; with P > 0 possibly between
+       two steps of a chunk)
 """
 
 from __future__ import annotations
@@ -338,6 +341,11 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
       if (!(((long)st[3]) & (long)st[6])) {
         code = se3_check(cfg, st, x, t, wall0, tf, z, y, g);
         if (code) goto done;
+        /* pause_every > 0: also between two steps of a long chunk (resumed exactly) */
+        if (pause && pause_every > 0.0 && t < boundary && se3_wall() - wall0 >= pause_every) {
+          code = 11;
+          goto done;
+        }
       }
       if (t >= boundary) break;
     }

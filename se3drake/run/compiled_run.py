@@ -13,10 +13,12 @@ minimum (``stopped``, the same message; ``the initial state`` when the first pub
 failed), a state that stopped being finite or the divergence bound (``diverged``), a
 budget (``stopped``), Ctrl-C (``interrupted``).
 
-The C integrator returns to Python at a boundary once :data:`PAUSE_EVERY_S` of wall time
-has passed in a call: there the progress line is shown (``RunWatch.show``) and a Ctrl-C
-pressed during the call is taken.  A short run is one call; the boundaries, and so the
-steps, are the same however often it returns.
+The C integrator returns to Python once :data:`PAUSE_EVERY_S` of wall time has passed in
+a call, at the next chunk boundary or watch check (every 64 steps, so a stiff chunk does
+not hold it): there the progress line is shown (``RunWatch.show``) and a Ctrl-C pressed
+during the call is taken.  A short run is one call; the boundaries, and so the steps,
+are the same however often it returns (a run resumed between two steps goes on as if
+it had not returned).
 
 A moving reference x_d(t) is the divergence check's target at each check: the compiled
 loop exposes the reference block's output (``reference.reference``) and the C evaluates
@@ -48,8 +50,8 @@ from se3drake.run.watch import RunWatch, failure_message
 #: Simulator (the per-step path in Python: the run watch is Drake's monitor).
 STEPPERS = ("compiled", "drake")
 
-#: the C integrator comes back to Python (progress, Ctrl-C) at the first boundary after
-#: this many wall seconds in a call.
+#: the C integrator comes back to Python (progress, Ctrl-C) after this many wall seconds
+#: in a call (at the next boundary or watch check).
 PAUSE_EVERY_S = 0.05
 
 #: the compiled output giving x_d(t) for the divergence check (a moving reference).

@@ -167,6 +167,23 @@ def test_fallback_is_silent_unless_the_compiled_stepper_was_asked_for(capsys):
         run(sc, duration=0.2, stepper="euler")
 
 
+def test_a_reference_loop_on_drake_runs_the_same_with_its_output_exposed(tmp_path, capsys):
+    """A tracking loop with a disturbance: Drake's Simulator runs the runner the compiled
+    stepper built to find out (the reference's output exposed); it computes the same."""
+    text = (ROOT / "diagrams/tracking/circle_r10_v3.yaml").read_text()
+    sc = _file(tmp_path, "noisy_circle", text + "\ndisturbance: {force: 0.5, torque: 0.5, "
+               "period: 0.01, seed: 7}\n")
+    assert "Drake blocks feed the compiled loop" in _why(sc)
+    a = run(sc, duration=3.0, progress=False, stepper="compiled")
+    assert "disturbance_random" in capsys.readouterr().err
+    b = run(sc, duration=3.0, progress=False, stepper="drake")
+    assert a.stepper == b.stepper == "drake" and a.steps == b.steps
+    assert any(p.get_name() == "reference.reference" for p in
+               (a.loop.system.get_output_port(i)
+                for i in range(a.loop.system.num_output_ports())))
+    assert np.array_equal(a.state, b.state) and np.array_equal(a.u, b.u)
+
+
 def test_ctrl_c_between_chunks_keeps_what_ran(monkeypatch):
     """A Ctrl-C arriving while the C integrator runs is taken at its next return (a
     boundary): status interrupted, the logs up to that boundary."""

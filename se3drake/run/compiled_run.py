@@ -214,7 +214,7 @@ def forget():
 def stepper_for(scenario, backend: str, make_runner: Callable):
     """``(stepper, None, None)`` for a scenario the compiled integrator runs, else
     ``(None, why, runner)`` (``runner``: the one built to find out, for Drake's Simulator,
-    or None).  ``make_runner(expose)`` builds a LoopRunner with those compiled outputs
+    or None when none was built).  ``make_runner(expose)`` builds a LoopRunner with those compiled outputs
     exposed; ``backend`` is the resolved backend."""
     if backend != "compiled":
         return None, "the diagram backend runs every block as a Python system", None
@@ -222,15 +222,16 @@ def stepper_for(scenario, backend: str, make_runner: Callable):
     if kept is not None:
         return kept, None, None
     expose = expose_for(scenario)
+    # (the reference's output exposed or not, the loop computes the same: Drake's
+    # Simulator may run this runner too)
     runner = make_runner(expose)
-    reusable = runner if not expose else None
     if runner.backend != "compiled":
-        return None, "the loop runs on the diagram backend", reusable
+        return None, "the loop runs on the diagram backend", runner
     why = unsupported(runner.loop, scenario.simulation)
     if why is not None:
-        return None, why, reusable
+        return None, why, runner
     try:
         target = ".".join(REFERENCE_OUTPUT) if expose else None
         return CompiledStepper(runner, scenario.simulation, target=target), None, None
     except ValueError as e:            # a logger reading a Drake block
-        return None, str(e), reusable
+        return None, str(e), runner

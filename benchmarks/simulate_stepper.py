@@ -11,7 +11,7 @@ Per scenario: the simulated time T, the steps, then medians over ``--repeats`` r
 call, as real-time factors T / wall: ``drake`` and ``compiled`` (``run(...)``: kept
 runner, initial state, the C run, the RunResult), ``integration`` (the compiled run's
 own ``wall_time_s``, what ``summary.json``'s ``realtime_factor`` reports) and ``bare``;
-``compiled/bare`` is the ratio of the wall times.  ``first`` is a ``run(...)`` that
+``comp/bare`` is the ratio of the median wall times (``(min)``: of the fastest).  ``first`` is a ``run(...)`` that
 builds its runner (the kept ones dropped; the trace and the library come from the
 caches, as in a fresh ``se3drake simulate`` process).  A scenario the compiled stepper
 does not run is listed with the reason.
@@ -83,10 +83,12 @@ def measure(path, repeats):
     run(sc, progress=False)
     first = time.perf_counter() - t0
     med = {k: float(np.median(v)) for k, v in walls.items()}
+    best = {k: float(np.min(v)) for k, v in walls.items()}
     return {"scenario": Path(path).stem, "T": T, "steps": res.steps,
             **{k: T / v for k, v in med.items()}, "first": T / first,
             "ms": med, "first_ms": 1e3 * first,
-            "ratio": med["compiled"] / med["bare"]}
+            "ratio": med["compiled"] / med["bare"],
+            "best_ratio": best["compiled"] / best["bare"]}
 
 
 def main(argv=None):
@@ -96,8 +98,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     files = args.scenarios or sorted(glob.glob(str(ROOT / "diagrams/thesis/fig5_*.yaml")))
     print(f"{'scenario':38s} {'T s':>5s} {'steps':>6s} {'drake':>8s} {'compiled':>9s} "
-          f"{'integr.':>8s} {'bare':>8s} {'first':>7s} {'comp/bare':>9s}   (x real time; "
-          "wall ms drake / compiled / bare)")
+          f"{'integr.':>8s} {'bare':>8s} {'first':>7s} {'comp/bare':>9s} {'(min)':>6s}   (x real "
+          "time; wall ms drake / compiled / bare)")
     for f in files:
         r = measure(f, args.repeats)
         if "skipped" in r:
@@ -106,7 +108,8 @@ def main(argv=None):
         ms = r["ms"]
         print(f"{r['scenario']:38s} {r['T']:5g} {r['steps']:6d} {r['drake']:8.0f} "
               f"{r['compiled']:9.0f} {r['integration']:8.0f} {r['bare']:8.0f} "
-              f"{r['first']:7.0f} {r['ratio']:9.2f}   ({1e3 * ms['drake']:.2f} / "
+              f"{r['first']:7.0f} {r['ratio']:9.2f} {r['best_ratio']:6.2f}   "
+              f"({1e3 * ms['drake']:.2f} / "
               f"{1e3 * ms['compiled']:.2f} / {1e3 * ms['bare']:.2f}; first "
               f"{r['first_ms']:.1f})", flush=True)
 

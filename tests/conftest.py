@@ -10,6 +10,7 @@ test file still runs whole, in one process.
 #: the files of the largest total time (``python -m pytest --durations=80``, summed per
 #: file), longest first; the others follow in their usual order.
 LONGEST_FIRST = (
+    "test_simulate_stepper.py", "test_formation_members.py",
     "test_compiled.py", "test_vehicle_plant.py", "test_benchmark.py",
     "test_environment_keys.py", "test_tracking.py", "test_error_dynamics.py",
     "test_examples.py", "test_formation.py", "test_outputs.py", "test_api.py",

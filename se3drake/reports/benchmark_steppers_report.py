@@ -58,6 +58,56 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
                   "before it runs: the perturbed scenario (a deep copy), its validation, and "
                   "the blocks built for it so that every parameter value (J^-1 included) is "
                   "the one a loop built for the sample computes.", ""]
-    for extra in study.get("extra_sections", []):
-        L += extra
+    runs = study.get("single_runs")
+    if runs:
+        L += ["### One run (`se3drake.run.simulate.run`)", "",
+              "x real time, medians of interleaved rounds: *drake* and *compiled* are whole "
+              "`run(...)` calls (the compiled stepper's runner kept between calls: the "
+              "initial state, the C run, the RunResult), *bare* the compiled integrator "
+              "alone (the same loggers, watch and 100 boundaries), *first* a call that "
+              "builds its runner (trace and library from the caches, as a fresh `se3drake "
+              "simulate` process); *same*: both steppers' steps and states equal.", "",
+              "| scenario | sim s | steps | drake | compiled | bare | first | compiled / "
+              "bare | same | target |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in runs:
+            if "skipped" in r:
+                L.append(f"| {r['scenario']} | | | | not taken: {r['skipped']} | | | | | |")
+                continue
+            L.append(f"| {r['scenario']} | {r['duration_s']:g} | {r['steps']} | "
+                     f"{r['drake_x_real_time']:,.0f} | **{r['compiled_x_real_time']:,.0f}** | "
+                     f"{r['bare_x_real_time']:,.0f} | {r['first_x_real_time']:,.0f} | "
+                     f"{r['compiled_over_bare']:.2f} | {'yes' if r['same'] else 'NO'} | "
+                     f"{_met(r['compiled_x_real_time'], r['target'])} |")
+        L += ["", "What limits *compiled* against *bare*: the Python of a call around the C "
+              "run (the initial state set by the loop's own helpers, the RunResult with the "
+              "rotations of every logged sample, computed in numpy as the Drake path does, so "
+              "that the numbers are the same to the bit).  *first* pays for building the "
+              "diagrams and loading the library.", ""]
+    ch6 = study.get("chapter6")
+    if ch6:
+        d, s6 = ch6["drake"], ch6["stiff"]
+        L += [f"### Chapter 6, full rotor model ({ch6['scenario']}, {ch6['duration_s']:g} s)",
+              "", "The stiff compiled integrator (`se3drake/run/stiff.py`: RADAU5, the "
+              "3-stage Radau IIA of Hairer and Wanner, in C with a finite-difference "
+              "Jacobian kept while Newton converges, the sample-and-hold delay lines as "
+              "discrete state at Drake's event times; opt in with `SE3DRAKE_STIFF=1`) "
+              "against Drake's radau3 stepping the compiled loop (what `se3drake simulate` "
+              "runs).  x real time of the integration (`wall_time_s`) and of the whole "
+              "call.", "",
+              "| integrator | steps | x real time | whole call | max position error | "
+              "final position error | target |", "|---|---|---|---|---|---|---|"]
+        for label, r in (("Drake radau3", d), ("stiff compiled (RADAU5)", s6)):
+            err = (f"{r['max_position_error_m']:.2g} m" if "max_position_error_m" in r
+                   else "")
+            fin = (f"{r['final_position_error_m']:.2g} m" if "final_position_error_m" in r
+                   else "")
+            L.append(f"| {label} | {r['steps']} | **{r['x_real_time']:,.0f}** | "
+                     f"{r['call_x_real_time']:,.0f} | {err} | {fin} | "
+                     + (_met(r["x_real_time"], ch6["target"]) if r is s6 else "") + " |")
+        if "reference" in ch6:
+            ref = ch6["reference"]
+            L.append("")
+            L.append(f"Errors against {ref['integrator']} at accuracy {ref['accuracy']:g} "
+                     f"({ref['steps']} steps), the largest over the logged trajectory.")
+        L.append("")
     return L

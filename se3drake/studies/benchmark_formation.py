@@ -1,9 +1,9 @@
 """Build and run time of large formations (issue 21 item 5): the compiled backend
 compiles one program per distinct member and runs every member through it.
 
-    python benchmarks/formation_scale.py                  # 50, 200, 1000 vehicles, ring
-    python benchmarks/formation_scale.py --sizes 1000 --graph tree --duration 5
-    python benchmarks/formation_scale.py --write out/     # the scenario files, for the CLI:
+    python -m se3drake.studies.benchmark_formation                  # 50, 200, 1000 vehicles, ring
+    python -m se3drake.studies.benchmark_formation --sizes 1000 --graph tree --duration 5
+    python -m se3drake.studies.benchmark_formation --write out/     # the scenario files, for the CLI:
     se3drake simulate out/formation_ring_1000.yaml --out out/ring_1000
 
 The formation: N identical vehicles (Table 5.1's, ModifiedTrace KR = 200, KOmega = 8) on
@@ -24,6 +24,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from se3drake.run.formation_run import FormationRunner, run_formation
+from se3drake.scenarios.formation import load_formation, validate_formation
 
 
 def scenario_text(n, graph="ring", duration=5.0, log_period=0.05, link_delay=None):
@@ -60,9 +63,6 @@ def scenario_text(n, graph="ring", duration=5.0, log_period=0.05, link_delay=Non
 
 
 def measure(n, graph, duration, cold, link_delay=None):
-    from se3drake.run.formation_run import FormationRunner, run_formation
-    from se3drake.scenarios.formation import load_formation, validate_formation
-
     text = scenario_text(n, graph, duration, link_delay=link_delay)
     t0 = time.perf_counter()
     sc = load_formation(data=text)

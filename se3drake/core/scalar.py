@@ -85,3 +85,41 @@ def _positive(owner, name, value, allow_inf=False):
 def _flag(owner, name, value):
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{owner}.{name} must be true or false, got {value!r}")
+
+
+def positive_part(x):
+    """``max(x, 0)`` as ``(x + |x|) / 2`` on every scalar type (exact in floating point:
+    ``x + x`` and the halving are exact, ``x + (-x)`` is 0).
+
+    Written without a zero constant on purpose: the compiled backend's program builder
+    (:meth:`se3drake.run.codegen.Program._walk`) walks a sub-expression holding a 0.0 or
+    -0.0 constant as a tree, every time it meets it, so a chain of desaturation stages
+    built on ``max(x, 0.0)`` would be walked an exponential number of times; with this
+    form every stage is a shared node, walked once.  C's ``(x + fabs(x)) * 0.5`` and the
+    float path compute the same bits.
+    """
+    return (x + abs(x)) * 0.5
+
+
+def max_of(values):
+    """The largest of ``values`` (a non-empty sequence): ``max`` of Expressions for a
+    symbolic entry, Python's ``max`` (comparisons of values) for floats and AutoDiffXd."""
+    values = list(values)
+    if any(isinstance(v, sym.Expression) for v in values):
+        out = values[0]
+        for v in values[1:]:
+            out = sym.max(out, v)
+        return out
+    return max(values)
+
+
+def any_of(conditions):
+    """Logical or of conditions (bools or Formulas)."""
+    conditions = list(conditions)
+    if any(type(c) is Formula for c in conditions):
+        forms = [c if type(c) is Formula else sym.Formula(bool(c)) for c in conditions]
+        out = forms[0]
+        for f in forms[1:]:
+            out = sym.logical_or(out, f)
+        return out
+    return any(bool(c) for c in conditions)

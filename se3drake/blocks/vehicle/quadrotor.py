@@ -58,8 +58,16 @@ Allocation (the controller side)
        f1 = (u1 + c u4)/4 + u3/(2d),   f3 = (u1 + c u4)/4 - u3/(2d),
        f2 = (u1 - c u4)/4 - u2/(2d),   f4 = (u1 - c u4)/4 + u2/(2d);
 
-2. clip ``Omega_bar_i^2`` to ``[0, max_motor_torque / b]`` (no negative thrust; no
-   steady thrust beyond the motor's torque): reported clipped;
+2. keep ``Omega_bar_i^2`` in ``[0, max_motor_torque / b]`` (no negative thrust; no
+   steady thrust beyond the motor's torque; a rotor of step 1 outside is reported
+   clipped), by ``allocation``:
+
+   * ``clip`` (the default, the original model): each rotor clipped on its own, so a
+     saturated rotor changes the collective thrust and turns the applied torque;
+   * ``priority``: PX4's sequential desaturation (yaw given up first; when no yaw lets
+     thrust and roll/pitch be met, the thrust is reduced, then roll, then pitch), as
+     :mod:`se3drake.blocks.vehicle.desaturation` reads and cites it.  Identical to
+     ``clip`` (bit for bit) while no rotor of step 1 is outside its limits;
 3. the speed loop (the form of Chapter 6's rotor law, gain ``K5``, p. 73)::
 
        tau_ri = b Omega_bar_i^2 - k_speed (Omega_ri - Omega_bar_i),
@@ -79,9 +87,10 @@ Default constants (a 2 kg quadrotor, Table 5.1's mass)
 in all); ``k_speed = 0.005 N m s``: the speed loop's time constant at hover
 ``I_rz / (2 b Omega + k_speed) = 11 ms`` (open loop: 0.15 s).
 
-Scalar types: float and AutoDiffXd everywhere; symbolic Expression in the physical
-model (:meth:`~Quadrotor.wrench`, :meth:`~Quadrotor.derivatives`; limits as symbolic
-min/max, see :func:`~se3drake.core.scalar.clip_scalar`), not in the allocation.
+Scalar types: float, AutoDiffXd and symbolic Expression everywhere (limits as
+symbolic min/max, see :func:`~se3drake.core.scalar.clip_scalar`; the branches of the
+allocations through :func:`~se3drake.core.scalar.select`, so the compiled backend
+generates them).
 """
 
 import math
@@ -90,7 +99,11 @@ from dataclasses import dataclass
 import numpy as np
 import pydrake.symbolic as sym
 
+from se3drake.blocks.vehicle.desaturation import outside, priority_speeds_squared
 from se3drake.core.scalar import _flag, _positive, clip_scalar, flag_or, select
+
+#: the values of :attr:`Quadrotor.allocation`.
+ALLOCATIONS = ("clip", "priority")
 
 
 def _sqrt(x):
@@ -116,6 +129,9 @@ class Quadrotor:
         max_motor_torque: largest motor torque; the commands are clipped to
             [0, max_motor_torque] (N m).
         gyroscopic: apply the rotors' gyroscopic torque (False: the thesis's model).
+        allocation: ``clip`` (each rotor clipped on its own: the original model) or
+            ``priority`` (PX4's sequential desaturation: thrust and roll/pitch kept,
+            yaw given up first; module doc, step 2).
     """
     gamma: float = 3.0e-5
     b: float = 5.0e-7
@@ -124,6 +140,7 @@ class Quadrotor:
     k_speed: float = 0.005
     max_motor_torque: float = 0.25
     gyroscopic: bool = False
+    allocation: str = "clip"
 
     command_names = ("tau_r1", "tau_r2", "tau_r3", "tau_r4")
     state_names = ("Omega_r1", "Omega_r2", "Omega_r3", "Omega_r4")
@@ -136,6 +153,9 @@ class Quadrotor:
             _positive("Quadrotor", name, getattr(self, name))
         _positive("Quadrotor", "max_motor_torque", self.max_motor_torque, allow_inf=True)
         _flag("Quadrotor", "gyroscopic", self.gyroscopic)
+        if not isinstance(self.allocation, str) or self.allocation not in ALLOCATIONS:
+            raise ValueError(f"Quadrotor.allocation must be one of "
+                             f"{', '.join(ALLOCATIONS)}, got {self.allocation!r}")
         return self
 
     # -- helpers -------------------------------------------------------------
@@ -157,14 +177,32 @@ class Quadrotor:
         return self.I_rz * (w[1] + w[3] - w[0] - w[2])
 
     def _speed_squared(self, u):
-        """Steady-state Omega_bar_i^2 realising u, clipped to [0, max/b]; flags."""
+        """Steady-state Omega_bar_i^2 realising u, kept in [0, max/b] by the
+        ``allocation`` (module doc, step 2); flags (a rotor of the plain inversion
+        outside its limits)."""
         c, d2 = self.gamma / self.b, 2.0 * self.d
         A = (u[0] + c * u[3]) * 0.25
         B = (u[0] - c * u[3]) * 0.25
         f = (A + u[2] / d2, B - u[1] / d2, A - u[2] / d2, B + u[1] / d2)
         top, g = self.max_motor_torque / self.b, self.gamma
         out = [clip_scalar(fi / g, 0.0, top) for fi in f]
-        return [o[0] for o in out], [o[1] for o in out]
+        w2, flags = [o[0] for o in out], [o[1] for o in out]
+        if self.allocation == "priority":         # a setting, not a value: no branch on T
+            raw = [fi / g for fi in f]
+            kept = priority_speeds_squared(u[0] * 0.25 / g, u[2] / d2 / g, u[1] / d2 / g,
+                                           c * u[3] * 0.25 / g, top)
+            sat = outside(raw, top)
+            w2 = [select(sat, k, r) for k, r in zip(kept, raw)]
+        return w2, flags
+
+    def allocated_control(self, u):
+        """The u (4) the allocation realises in steady state (float): the thrusts
+        ``gamma Omega_bar_i^2`` and motor torques ``b Omega_bar_i^2`` of step 2 through
+        the mixing; equal to u while no rotor saturates."""
+        w, _ = self._speed_squared([float(x) for x in np.asarray(u, dtype=float)])
+        g, d = self.gamma, self.d
+        return np.array([g * (w[0] + w[1] + w[2] + w[3]), d * g * (w[3] - w[1]),
+                         d * g * (w[0] - w[2]), self.b * (w[0] - w[1] + w[2] - w[3])])
 
     # -- protocol --------------------------------------------------------------
     def equilibrium_state(self, u):

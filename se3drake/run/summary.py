@@ -10,6 +10,7 @@ import numpy as np
 
 from se3drake.blocks.reference.analytic import Circle, FigureEight, Helix, Hover
 from se3drake.blocks.reference.waypoints import Waypoints
+from se3drake.blocks.vehicle.desaturation import saturation_summary
 from se3drake.core.geometry import rotation_angle
 from se3drake.run.simulate import RunResult
 from se3drake.scenarios.tracking import hover_attitude, reference_positions
@@ -174,7 +175,9 @@ def _status_summary(res: RunResult, err) -> Dict[str, Any]:
 
 def _actuator_summary(res: RunResult) -> Dict[str, Any]:
     """Per command: largest |applied| value and the fraction of samples clipped;
-    per actuator state: final value (only with an actuator)."""
+    per actuator state: final value; the time saturated and, for the quadrotor, the
+    torque its allocation dropped (:func:`~se3drake.blocks.vehicle.desaturation.saturation_summary`)
+    (only with an actuator)."""
     if "applied_command" not in res.extra:
         return {}
     act = res.scenario.actuator
@@ -186,7 +189,8 @@ def _actuator_summary(res: RunResult) -> Dict[str, Any]:
                                for i, n in enumerate(act.command_names)}
     S = res.extra["actuator_state"]
     out["final_actuator_state"] = {n: float(S[-1, i]) for i, n in enumerate(act.state_names)}
-    return out
+    # time saturated and the torque the allocation dropped (se3drake.blocks.vehicle.desaturation)
+    return out | saturation_summary(act, res.t, res.u, C)
 
 
 def _gyro_bias(scenario):

@@ -169,6 +169,15 @@ CASES = {
 }
 
 
+#: block options beyond a member's defaults that change what the block computes: each
+#: runs once more through the CLI like a member (its Case: the member with the option).
+OPTION_CASES = {
+    ("position", "actuator", "Quadrotor"): {
+        "allocation: priority": Case("!Quadrotor {allocation: priority}"),
+    },
+}
+
+
 def known():
     return {(kind, where, tag) for (kind, where), members in CASES.items() for tag in members}
 
@@ -261,6 +270,28 @@ def test_every_member_simulates(key, steps, tmp_path, capsys):
     summary = check_summary(out, kind)
     if where == "reference":
         assert summary.get("reference", tag) == tag
+
+
+OPTIONS = sorted((key, text, case) for key, cases in OPTION_CASES.items()
+                 for text, case in cases.items())
+
+
+@pytest.mark.parametrize("key,option,case", OPTIONS,
+                         ids=[f"{k}:{w}:{t}:{o}" for (k, w, t), o, _ in OPTIONS])
+def test_every_block_option_simulates(key, option, case, tmp_path, capsys):
+    kind, where, tag = key
+    steps = dict(MEMBERS)[key]
+    text = scenario_text(kind, steps, case)
+    assert f"!{tag}" in text and option.split(":")[0] in text
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(text)
+    out = tmp_path / "out"
+    code = run_cli(scenario, out)
+    err = capsys.readouterr().err
+    assert code == 0, f"exit {code}:\n{err}\n--- {scenario.name}:\n{text}"
+    summary = check_summary(out, kind)
+    if tag == "Quadrotor":
+        assert summary["allocation"] == option.split(": ")[1]
 
 
 # -- kind recognition: flow-style files (se3drake.scenarios.kinds) --------------------------------

@@ -22,7 +22,28 @@
 # Check: `se3drake linearize` (at the target): asymptotically stable, spectral abscissa
 #  -0.60 1/s; roll/pitch -24.1 +- 26.3j and -26.3 +- 30.8j, yaw -8.8 +- 8.4j with the
 #  12.5 ms rotor lag.
-# Measured: see MEASURED below.
+# Measured (20 s, compiled backend, equal to the diagram's: tests/test_compiled.py), this file
+#  against the same file with `allocation: clip`, and both at the hover file's gains
+#  (omega_n 15: KR 1.87e-3, KOmega 4.0e-4) and at omega_n 30 (KR 7.4763e-3, KOmega 7.9747e-4):
+#   omega_n alloc     settled  upright  z drop  max yaw  saturated  alloc.sat.  torque lost        thrust lost
+#                     (s)      (s)      (m)     (deg)    (s)        (s)         (N m s, u2/u3/u4)  (N s)
+#   15      clip      14.89    1.34     9.05    3.6      0.06       0.00        0 / 0 / 0          0
+#   15      priority  14.89    1.34     9.05    3.6      0.06       0.00        0 / 0 / 0          0
+#   22      clip      11.87    0.68     5.08    4.0      0.24       0.20        9.6e-5/6.8e-6/1.3e-5  2.2e-3
+#   22      priority  11.81    0.76     5.01    3.9      0.31       0.26        0 / 0 / 7.8e-5     6.9e-4
+#   30      clip      10.66    0.44     3.60    5.5      0.46       0.36        5.4e-4/1.3e-4/6.6e-5  1.4e-2
+#   30      priority  11.12    0.66     4.05    97.6     1.76       1.60        4.9e-4/0/1.3e-2    2.5e-2
+#  (settled: summary.json settling_time_s, 0.05 m; upright: tilt under 10 deg from then on;
+#  z drop: the largest fall below the start; saturated: time_saturated_s, any rotor command
+#  at a limit, the speed loop's included; alloc. sat.: time_allocation_saturated_s; torque
+#  and thrust lost: torque_lost_by_axis_Nms, thrust_lost_Ns.)  Every run recovers (final
+#  error under 2.4e-3 m).  At the hover file's gains no allocation saturates and the two
+#  runs are identical; at 22 rad/s (this file) the priority allocation keeps roll and pitch
+#  whole (the clip drops 1e-4 N m s, mostly roll), drops a third of the clip's thrust (6.9e-4
+#  against 2.2e-3 N s) and settles 0.06 s sooner, upright 0.08 s later; at 30 rad/s giving up yaw lets the heading run to 98 deg (the
+#  Crazyflie's yaw authority is the rotors' torque/thrust ratio, 6 mm, against the 46 mm arm
+#  of roll and pitch), the yaw demand then saturates the rotors for 1.6 s and the recovery
+#  is slower than the clip's (11.12 against 10.66 s, 0.45 m more fall).
 # Run: se3drake simulate diagrams/design/crazyflie_priority_allocation.yaml --out out/crazyflie_priority_allocation
 name: crazyflie_priority_allocation
 description: "Crazyflie 2.0 at its thrust limits, priority allocation (PX4's sequential desaturation): Figure 5.2's upside-down recovery."

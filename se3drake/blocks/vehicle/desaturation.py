@@ -233,7 +233,8 @@ def saturation_summary(model, t, u_d, clipped) -> Dict[str, Any]:
       allocation realises in steady state, the rotor dynamics settled), the demand the
       allocation drops, ``lost = u_d - allocated_control(u_d)``:
       ``time_allocation_saturated_s`` (the time with u_d outside what the rotors can
-      give: the allocation changed it), ``torque_lost_Nms`` (the integral of
+      give: the allocation changed it by more than 1e-12 of u1 or of the entry; the
+      other samples, changed only by the mixing's round-off, lose nothing), ``torque_lost_Nms`` (the integral of
       ``|(lost_2, lost_3, lost_4)|``, trapezoidal), ``torque_lost_by_axis_Nms``
       (``u2``, ``u3``, ``u4``: the integrals of each ``|lost_j|``),
       ``max_torque_lost_Nm``, ``thrust_lost_Ns`` (the integral of ``|lost_1|``), and
@@ -249,8 +250,10 @@ def saturation_summary(model, t, u_d, clipped) -> Dict[str, Any]:
     U = np.asarray(u_d, dtype=float)
     A = np.array([model.allocated_control(u) for u in U]).reshape(U.shape)
     lost = U - A
+    # a sample the allocation left as it was (the mixing's round-off only) loses nothing
+    changed = np.any(np.abs(lost) > 1e-12 * (np.abs(U[:, :1]) + np.abs(U)), axis=1)
+    lost[~changed] = 0.0
     torque = np.linalg.norm(lost[:, 1:4], axis=1)
-    changed = np.any(np.abs(lost) > 1e-12 * (1.0 + np.abs(U)), axis=1)
 
     def integral(y):
         return float(np.trapezoid(y, t)) if t.size >= 2 else 0.0

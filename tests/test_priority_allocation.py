@@ -285,6 +285,17 @@ def test_priority_is_continuous_in_the_command(name, q):
         assert np.max(np.abs(w_of(qp, u + du) - w_of(qp, u))) < 1e-4 * top
 
 
+def test_without_an_upper_limit_only_negative_thrusts_are_desaturated():
+    """max_motor_torque: .inf (allowed): the priority stages stay finite and keep u1,
+    u2, u3 while some yaw keeps every rotor thrust >= 0."""
+    q = priority(Quadrotor(max_motor_torque=math.inf))
+    for u in ([20.0, 0.3, 0.2, 0.5], [5.0, 0.5, -0.4, 0.2]):
+        got = q.allocated_control(u)
+        assert np.all(np.isfinite(got)) and np.all(w_of(q, u) >= 0.0)
+        np.testing.assert_allclose(got[:3], u[:3], rtol=1e-12)
+        assert abs(got[3]) < abs(u[3])
+
+
 # -- scalar types -----------------------------------------------------------------------
 def _alloc_outputs(system, z):
     ctx = system.CreateDefaultContext()

@@ -65,7 +65,8 @@ Allocation (the controller side)
    * ``clip`` (the default, the original model): each rotor clipped on its own, so a
      saturated rotor changes the collective thrust and turns the applied torque;
    * ``priority``: PX4's sequential desaturation (yaw given up first; when no yaw lets
-     thrust and roll/pitch be met, the thrust is reduced, then roll, then pitch), as
+     thrust and roll/pitch be met, the thrust is reduced if a rotor is above its
+     maximum, never raised, then roll and pitch), as
      :mod:`se3drake.blocks.vehicle.desaturation` reads and cites it.  Identical to
      ``clip`` (bit for bit) while no rotor of step 1 is outside its limits;
 3. the speed loop (the form of Chapter 6's rotor law, gain ``K5``, p. 73)::

@@ -55,9 +55,16 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
         if c["runs_per_minute"] < rb["target"]:
             L += ["What stops the target: per sample, the compiled integration itself is "
                   "about a millisecond; the rest is Python the sample's scenario costs "
-                  "before it runs: the perturbed scenario (a deep copy), its validation, and "
-                  "the blocks built for it so that every parameter value (J^-1 included) is "
-                  "the one a loop built for the sample computes.", ""]
+                  "before it runs (about 4 ms measured with 600 samples in one process): "
+                  "the perturbed scenario (a deep copy), its validation, and the blocks "
+                  "built for it, so that every parameter value (J^-1 included) is the one a "
+                  "loop built for the sample computes.  Building those Python LeafSystems "
+                  "leaks about 0.5 MB a sample in pydrake (measured: 302 MB over 600 "
+                  "retargets), so a pool of workers replaces each worker after 200 "
+                  f"samples ({c['diagrams_built']} loops built here: every replacement is "
+                  "a spawned process that imports pydrake and loads the loop again).  "
+                  "Computing the parameter values from the scenario without building "
+                  "blocks would remove both.", ""]
     runs = study.get("single_runs")
     if runs:
         L += ["### One run (`se3drake.run.simulate.run`)", "",

@@ -81,7 +81,7 @@ def c_compiler() -> Optional[str]:
     return shutil.which("cc") or shutil.which("gcc")
 
 
-C_FLAGS = ("-O2", "-shared", "-fPIC", "-fno-fast-math")
+C_FLAGS = ("-O1", "-shared", "-fPIC", "-fno-fast-math")
 
 
 def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path]:

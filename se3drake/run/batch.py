@@ -286,34 +286,44 @@ class CompiledIntegrator:
         return int(self._st[3])
 
     def _outcome(self, code) -> Outcome:
-        st = self._st
-        rows = int(st[5])
-        data = self._log[:rows]
-        logs = {name: (data[:, 0].copy(), data[:, sl].copy())
-                for name, sl in self._slices.items()}
-        t = float(st[0])
-        x = self._x.copy()
-        out = Outcome(code=int(code), t=t, x=x, steps=int(st[2]), logs=logs,
-                      watch_steps=int(st[3]), rows=rows)
-        if not math.isnan(st[8]):
-            out.diverged_at, out.divergence_error = float(st[8]), float(st[9])
-        if code == FAILED:
-            name = self.fns.names[int(st[10])]
-            self.fns.g[0] = st[13]
-            z = self.fns.z
-            z[0] = t
-            z[1:1 + self.n] = x
-            out.error = failure_error(
-                self.plan, self.fns, name, int(st[11]), t, x,
-                lambda block: block_inputs_text(self.plan, self.fns, block))
-        elif code == MIN_STEP:
-            out.min_step = float(st[12])
-            out.error = RuntimeError(
-                f"Error control wants to select step smaller than minimum allowed "
-                f"({float(st[12]):g}). This is typically an indication that some part of "
-                "your system *with continuous state* is going unstable and/or is producing "
-                "excessively large derivatives.")
-        return out
+        return outcome_of(self, code)
 
     def rows(self) -> int:
         return int(self._st[5])
+
+
+def outcome_of(integrator, code, cls=Outcome, **extra) -> Outcome:
+    """The :class:`Outcome` (or ``cls``, a subclass, with ``extra`` fields) of a C run's
+    return ``code``, read from an integrator's run state ``_st``, log ``_log`` (columns
+    ``_slices``) and state ``_x``: the logs, the divergence it flagged, and for a failed
+    generated function or a step below the minimum the error a Drake run raises (the
+    same text).  Shared by :class:`CompiledIntegrator` and the stiff integrator
+    (:mod:`se3drake.run.stiff`), whose C keep the same run state."""
+    st = integrator._st
+    rows = int(st[5])
+    data = integrator._log[:rows]
+    logs = {name: (data[:, 0].copy(), data[:, sl].copy())
+            for name, sl in integrator._slices.items()}
+    t = float(st[0])
+    x = integrator._x.copy()
+    out = cls(code=int(code), t=t, x=x, steps=int(st[2]), logs=logs,
+              watch_steps=int(st[3]), rows=rows, **extra)
+    if not math.isnan(st[8]):
+        out.diverged_at, out.divergence_error = float(st[8]), float(st[9])
+    plan, fns = integrator.plan, integrator.fns
+    if code == FAILED:
+        name = fns.names[int(st[10])]
+        fns.g[0] = st[13]
+        z = fns.z
+        z[0] = t
+        z[1:1 + integrator.n] = x
+        out.error = failure_error(plan, fns, name, int(st[11]), t, x,
+                                  lambda block: block_inputs_text(plan, fns, block))
+    elif code == MIN_STEP:
+        out.min_step = float(st[12])
+        out.error = RuntimeError(
+            f"Error control wants to select step smaller than minimum allowed "
+            f"({float(st[12]):g}). This is typically an indication that some part of "
+            "your system *with continuous state* is going unstable and/or is producing "
+            "excessively large derivatives.")
+    return out

@@ -41,9 +41,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from se3drake.run.batch import (FAILED, LOG_FULL, MIN_STEP, PAUSED, Outcome,
-                                accuracy_in_use)
-from se3drake.run.compiled import block_inputs_text, failure_error
+from se3drake.run.batch import (LOG_FULL, PAUSED, Outcome,
+                                accuracy_in_use, outcome_of)
 from se3drake.run.compiled_build import build_library, cache_dir
 from se3drake.run.compiled_trace import block_type
 from se3drake.run.radau_c import work_size
@@ -406,32 +405,5 @@ class StiffIntegrator:
             ("newton_iterations", ST_NEWTON), ("euler_steps", ST_EULER))}
 
     def _outcome(self, code) -> StiffOutcome:
-        st = self._st
-        rows = int(st[5])
-        data = self._log[:rows]
-        logs = {name: (data[:, 0].copy(), data[:, sl].copy())
-                for name, sl in self._slices.items()}
-        t = float(st[0])
-        x = self._x.copy()
-        out = StiffOutcome(code=int(code), t=t, x=x, steps=int(st[2]), logs=logs,
-                           watch_steps=int(st[3]), rows=rows, stats=self.stats(),
-                           discrete=self.discrete(), wall=float(st[7]))
-        if not math.isnan(st[8]):
-            out.diverged_at, out.divergence_error = float(st[8]), float(st[9])
-        if code == FAILED:
-            name = self.fns.names[int(st[10])]
-            self.fns.g[0] = st[13]
-            z = self.fns.z
-            z[0] = t
-            z[1:1 + self.n] = x
-            out.error = failure_error(
-                self.plan, self.fns, name, int(st[11]), t, x,
-                lambda block: block_inputs_text(self.plan, self.fns, block))
-        elif code == MIN_STEP:
-            out.min_step = float(st[12])
-            out.error = RuntimeError(
-                f"Error control wants to select step smaller than minimum allowed "
-                f"({float(st[12]):g}). This is typically an indication that some part of "
-                "your system *with continuous state* is going unstable and/or is producing "
-                "excessively large derivatives.")
-        return out
+        return outcome_of(self, code, StiffOutcome, stats=self.stats(),
+                          discrete=self.discrete(), wall=float(self._st[7]))

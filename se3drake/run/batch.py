@@ -219,24 +219,9 @@ class CompiledIntegrator:
         many wall seconds have passed in the call, at the next boundary or watch check
         (every 64 steps; a caller showing progress or waiting for Ctrl-C; a run resumed
         between two steps goes on exactly as if it had not returned: the same steps)."""
-        tgt = np.zeros(3) if target is None else np.asarray(target, dtype=float)
-        wms = math.inf if not watch_max_steps else float(watch_max_steps)
-        checked = target is not None or self._target_fn >= 0
-        cfg = self._cfg_head + [
-            float(self.plant_index[0]) if position else -1.0, *map(float, tgt),
-            float(bound) if checked else math.inf,
-            1.0 if stop_on_divergence else 0.0,
-            math.inf if not max_wall_time or max_wall_time <= 0 else float(max_wall_time),
-            wms, math.inf if boundary_max_steps is None else float(boundary_max_steps),
-            float(self.log_row_bytes), float(max_log_memory)] + self._cfg_tail + [
-            max(float(pause_every), 0.0), float(self._target_fn)]
-        self._cfg = np.asarray(cfg, dtype=float)
-        self._bounds = np.asarray(boundaries, dtype=float)
-        st = self._st
-        st[:] = 0.0
-        st[1] = math.nan
-        st[6] = 63.0 if wms > 64 else 0.0
-        st[8] = math.nan
+        start_run(self, boundaries, position, target, bound, stop_on_divergence,
+                  max_wall_time, watch_max_steps, boundary_max_steps, max_log_memory,
+                  pause_every)
         self._x[:] = x0
         rows = expected_rows or self._guess_rows(self._bounds[-1] if len(self._bounds) else 0)
         if self._log.shape[0] < rows:
@@ -327,3 +312,29 @@ def outcome_of(integrator, code, cls=Outcome, **extra) -> Outcome:
             "your system *with continuous state* is going unstable and/or is producing "
             "excessively large derivatives.")
     return out
+
+
+def start_run(integrator, boundaries, position, target, bound, stop_on_divergence,
+              max_wall_time, watch_max_steps, boundary_max_steps, max_log_memory,
+              pause_every):
+    """Set an integrator's ``_cfg`` (the watch's numbers between its own head and tail:
+    :mod:`se3drake.run.batch_c`'s layout, which the stiff C shares), ``_bounds`` and a
+    fresh run state ``_st`` (returned): t = 0, no step size yet, the watch's mask."""
+    tgt = np.zeros(3) if target is None else np.asarray(target, dtype=float)
+    wms = math.inf if not watch_max_steps else float(watch_max_steps)
+    checked = target is not None or integrator._target_fn >= 0
+    cfg = integrator._cfg_head + [
+        float(integrator.plant_index[0]) if position else -1.0, *map(float, tgt),
+        float(bound) if checked else math.inf, 1.0 if stop_on_divergence else 0.0,
+        math.inf if not max_wall_time or max_wall_time <= 0 else float(max_wall_time),
+        wms, math.inf if boundary_max_steps is None else float(boundary_max_steps),
+        float(integrator.log_row_bytes), float(max_log_memory)] + integrator._cfg_tail + [
+        max(float(pause_every), 0.0), float(integrator._target_fn)]
+    integrator._cfg = np.asarray(cfg, dtype=float)
+    integrator._bounds = np.asarray(boundaries, dtype=float)
+    st = integrator._st
+    st[:] = 0.0
+    st[1] = math.nan
+    st[6] = 63.0 if wms > 64 else 0.0
+    st[8] = math.nan
+    return st

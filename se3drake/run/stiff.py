@@ -42,7 +42,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 from se3drake.run.batch import (LOG_FULL, PAUSED, Outcome,
-                                accuracy_in_use, outcome_of)
+                                accuracy_in_use, outcome_of, start_run)
 from se3drake.run.compiled_build import build_library, cache_dir
 from se3drake.run.compiled_trace import block_type
 from se3drake.run.radau_c import work_size
@@ -333,23 +333,9 @@ class StiffIntegrator:
         returns at a boundary (:data:`~se3drake.run.batch.PAUSED`), at every one or
         once ``pause_every`` wall seconds have passed."""
         self.set_discrete(discrete, context)
-        tgt = np.zeros(3) if target is None else np.asarray(target, dtype=float)
-        wms = math.inf if not watch_max_steps else float(watch_max_steps)
-        checked = target is not None or self._target_fn >= 0
-        cfg = self._cfg_head + [
-            float(self.plant_index[0]) if position else -1.0, *map(float, tgt),
-            float(bound) if checked else math.inf, 1.0 if stop_on_divergence else 0.0,
-            math.inf if not max_wall_time or max_wall_time <= 0 else float(max_wall_time),
-            wms, math.inf if boundary_max_steps is None else float(boundary_max_steps),
-            float(self.log_row_bytes), float(max_log_memory)] + self._cfg_tail + [
-            max(float(pause_every), 0.0), float(self._target_fn)]
-        self._cfg = np.asarray(cfg, dtype=float)
-        self._bounds = np.asarray(boundaries, dtype=float)
-        st = self._st
-        st[:] = 0.0
-        st[1] = math.nan
-        st[6] = 63.0 if wms > 64 else 0.0
-        st[8] = math.nan
+        st = start_run(self, boundaries, position, target, bound, stop_on_divergence,
+                       max_wall_time, watch_max_steps, boundary_max_steps, max_log_memory,
+                       pause_every)
         st[ST_FACCON] = 1.0
         st[ST_FIRST] = 1.0
         self._x[:] = x0

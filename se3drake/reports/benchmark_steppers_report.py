@@ -52,17 +52,21 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
               f"Ratio {c['runs_per_minute'] / d['runs_per_minute']:.1f}x.  The study's numbers "
               f"on {rb['compared']} samples run by both "
               f"{'are equal' if rb['same_results'] else 'DIFFER'}.", ""]
-        if c["runs_per_minute"] < rb["target"]:
-            L += ["What stops the target: per sample, the compiled integration itself is "
-                  "about a millisecond; the rest is Python the sample's scenario costs "
-                  "before it runs (about 4 ms measured with 600 samples in one process): "
-                  "the perturbed scenario (a deep copy), its validation, and the blocks "
-                  "built for it, so that every parameter value (J^-1 included) is the one a "
-                  "loop built for the sample computes.  Building those Python LeafSystems "
-                  "leaks about 0.5 MB a sample in pydrake (measured: 302 MB over 600 "
-                  "retargets), so a pool of workers replaces each worker after 200 "
-                  f"samples ({c['diagrams_built']} loops built here: every replacement is "
-                  "a spawned process that imports pydrake and loads the loop again).  "
+        pr = rb.get("probe")
+        if c["runs_per_minute"] < rb["target"] and pr:
+            L += [f"What stops the target, measured here in one process over {pr['samples']} "
+                  f"samples through one retargeted runner: a sample costs "
+                  f"{pr['ms_per_sample']:.2f} ms, of which the C integration "
+                  f"{pr['integration_ms_per_sample']:.2f} ms (the C run and its outcome); the "
+                  "rest is the Python the sample's scenario costs before it runs: the "
+                  "perturbed scenario (a deep copy), its validation, and the blocks built for "
+                  "it, so that every parameter value (J^-1 included) is the one a loop built "
+                  "for the sample computes.  Building those Python LeafSystems leaves "
+                  f"{pr['rss_mb_per_sample']:.2f} MB a sample in pydrake "
+                  f"({pr['rss_growth_mb']:.0f} MB over the {pr['samples']}), so a pool of "
+                  "workers replaces each worker after 200 samples "
+                  f"({c['diagrams_built']} loops built in the sweep above: every replacement "
+                  "is a spawned process that imports pydrake and loads the loop again).  "
                   "Computing the parameter values from the scenario without building "
                   "blocks would remove both.", ""]
     runs = study.get("single_runs")

@@ -40,7 +40,8 @@ from se3drake.scenarios.tracking import load_scenario, target_function
 from se3drake.studies.benchmark import scenario_file
 from se3drake.studies.montecarlo import run_montecarlo
 from se3drake.studies.montecarlo_sampling import draw_initial_conditions
-from se3drake.studies.robustness import run_robustness
+from se3drake.studies.montecarlo_runner import SampleRunner, rss_mb
+from se3drake.studies.robustness import RobustnessSetup, run_robustness
 
 #: the issue's targets (runs of 20 s per minute on 2 workers; x real time).
 MONTECARLO_TARGET = 50_000
@@ -93,7 +94,7 @@ def montecarlo_row(samples=20_000, drake_samples=400, workers=2, duration=20.0,
 
 
 def robustness_row(samples=1000, drake_samples=100, workers=2, duration=20.0,
-                   name="fig5_2_rotation_upside_down") -> Dict[str, Any]:
+                   name="fig5_2_rotation_upside_down", probe_samples=300) -> Dict[str, Any]:
     """A sweep of ``samples`` with :data:`VARY` on both steppers (the Drake one on
     ``drake_samples``); the study's numbers compared on ``drake_samples`` run by both."""
     sc = load_scenario(scenario_file(name))
@@ -102,6 +103,7 @@ def robustness_row(samples=1000, drake_samples=100, workers=2, duration=20.0,
     def study(n, stepper):
         return run_robustness(sc, spec, n, 0, workers=workers, duration=duration,
                               progress=False, stepper=stepper)
+    probe = retarget_probe(sc, spec, duration, probe_samples)
     fast, wall_c = _timed(lambda: study(samples, "compiled"))
     slow, wall_d = _timed(lambda: study(drake_samples, "drake"))
     check = study(drake_samples, "compiled")
@@ -118,7 +120,37 @@ def robustness_row(samples=1000, drake_samples=100, workers=2, duration=20.0,
                       "diagrams_built": slow["diagrams_built"],
                       "converged": slow["converged"]},
             "same_results": all(check[k] == slow[k] for k in keys),
-            "compared": drake_samples, "target": ROBUSTNESS_TARGET}
+            "compared": drake_samples, "target": ROBUSTNESS_TARGET, "probe": probe}
+
+
+def retarget_probe(sc, spec, duration, samples=300) -> Dict[str, Any]:
+    """In one process, ``samples`` robustness samples through one retargeted runner: the
+    wall time of a sample (its scenario, the retarget, the run, the record), of the C
+    integration alone, and the resident-set growth a sample leaves (what a sweep pays
+    besides the integration, and why its pool replaces workers)."""
+    setup = RobustnessSetup(spec, sc, duration)
+    ics = [ic for block in setup.draw(sc, samples, 0, samples) for ic in block]
+    runner = SampleRunner(setup.scenario(sc, ics[0]), duration)
+    integrate = 0.0
+    run_c = runner._run_compiled
+
+    def timed_run(*a, **k):
+        nonlocal integrate
+        t0 = time.perf_counter()
+        out = run_c(*a, **k)
+        integrate += time.perf_counter() - t0
+        return out
+    runner._run_compiled = timed_run
+    rss0, t0 = rss_mb(), time.perf_counter()
+    for ic in ics:
+        if not runner.retarget(setup.scenario(sc, ic)):
+            raise RuntimeError("a robustness sample did not retarget the loop")
+        runner.simulate(ic)
+    wall = time.perf_counter() - t0
+    return {"samples": samples, "ms_per_sample": 1e3 * wall / samples,
+            "integration_ms_per_sample": 1e3 * integrate / samples,
+            "rss_growth_mb": rss_mb() - rss0,
+            "rss_mb_per_sample": (rss_mb() - rss0) / samples}
 
 
 def _bare(stepper, sc, T):
@@ -216,7 +248,7 @@ def run(quick=False) -> Dict[str, Any]:
     (``quick``: a few short samples and runs)."""
     if quick:
         return {"montecarlo": montecarlo_row(40, 8, 1, 2.0),
-                "robustness": robustness_row(16, 4, 1, 2.0),
+                "robustness": robustness_row(16, 4, 1, 2.0, probe_samples=10),
                 "single_runs": [single_run_row("fig5_2_rotation_upside_down", 1, 2.0)],
                 "chapter6": chapter6_row(1, 1.0, reference=False)}
     return {"montecarlo": montecarlo_row(), "robustness": robustness_row(),

@@ -32,7 +32,8 @@ from typing import Any, Dict, Optional, Sequence, Tuple
 from se3drake.core.errors import InputError
 from se3drake.reports.run_outputs import (write_formation_outputs, write_outputs,
                                           write_path_outputs)
-from se3drake.run.compiled_run import check_stepper, fallback_notice
+from se3drake.run.batch import check_stepper
+from se3drake.run.compiled_run import fallback_notice
 from se3drake.run.formation_run import FormationRunResult, run_formation, summarize_formation
 from se3drake.run.path_run import PathRunResult, run_path_scenario, summarize_path
 from se3drake.run.simulate import RunResult, run

@@ -37,7 +37,8 @@ from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.core.geometry import euler_to_rotation
 from se3drake.core.limits import check_duration
 from se3drake.loops.position_loop import PositionLoop
-from se3drake.run.compiled_run import check_stepper, fallback_notice
+from se3drake.run.batch import check_stepper
+from se3drake.run.compiled_run import fallback_notice
 from se3drake.run.simulate import configure_simulator
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios import library

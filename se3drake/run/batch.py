@@ -110,7 +110,49 @@ def accuracy_in_use(accuracy) -> float:
     return DEFAULT_ACCURACY if math.isnan(a) else a
 
 
-class CompiledIntegrator:
+class _CRun:
+    """What the compiled and the stiff integrators share: the run state ``_st`` and the
+    log ``_log`` of their C (one layout, :mod:`se3drake.run.batch_c`); subclasses give
+    ``_call(cfg, bounds, log)`` (one call of their runner) and ``_outcome(code)``."""
+
+    def resume(self):
+        """Go on from where the last call returned (after :data:`PAUSED`)."""
+        return self._outcome(self.proceed())
+
+    def proceed(self) -> int:
+        """:meth:`resume` returning only the runner's code (the log grown when full)."""
+        ffi = self._ffi
+        cfgp = ffi.cast("double*", self._cfg.ctypes.data)
+        bp = ffi.cast("double*", self._bounds.ctypes.data)
+        while True:
+            code = self._call(cfgp, bp, ffi.cast("double*", self._log.ctypes.data))
+            if code != LOG_FULL:
+                return code
+            grown = np.zeros((2 * self._log.shape[0] + 16, self.row_size))
+            grown[:self._log.shape[0]] = self._log
+            self._log = grown
+
+    def outcome(self, code: int = PAUSED):
+        """The outcome of the run as it is now (``code``: what the runner returned;
+        after a Ctrl-C caught between calls, :data:`PAUSED`)."""
+        return self._outcome(code)
+
+    @property
+    def time(self) -> float:
+        """The time the run has reached."""
+        return float(self._st[0])
+
+    @property
+    def watch_steps(self) -> int:
+        """The monitor's step count so far."""
+        return int(self._st[3])
+
+    def rows(self) -> int:
+        """The rows logged so far."""
+        return int(self._st[5])
+
+
+class CompiledIntegrator(_CRun):
     """A compiled loop run by the C integrator.
 
     Args:
@@ -234,47 +276,13 @@ class CompiledIntegrator:
             return int(T / self.period) + 8
         return 4096
 
-    def resume(self) -> Outcome:
-        """Go on from where the last call returned (after :data:`PAUSED`)."""
-        return self._outcome(self.proceed())
-
-    def proceed(self) -> int:
-        """:meth:`resume` returning only the runner's code."""
-        ffi = self._ffi
-        cfgp = ffi.cast("double*", self._cfg.ctypes.data)
-        bp = ffi.cast("double*", self._bounds.ctypes.data)
-        while True:
-            logp = ffi.cast("double*", self._log.ctypes.data)
-            code = self._run(cfgp, bp, len(self._bounds), self._ptr["st"], self._ptr["x"],
-                             self._ptr["z"], self._ptr["work"], logp, self._log.shape[0],
-                             1 if self._pause else 0)
-            if code != LOG_FULL:
-                break
-            grown = np.zeros((2 * self._log.shape[0] + 16, self.row_size))
-            grown[:self._log.shape[0]] = self._log
-            self._log = grown
-        return code
-
-    def outcome(self, code: int = PAUSED) -> Outcome:
-        """The :class:`Outcome` of the run as it is now (``code``: what the runner
-        returned; after a Ctrl-C caught between calls, :data:`PAUSED`)."""
-        return self._outcome(code)
-
-    @property
-    def time(self) -> float:
-        """The time the run has reached."""
-        return float(self._st[0])
-
-    @property
-    def watch_steps(self) -> int:
-        """The monitor's step count so far."""
-        return int(self._st[3])
+    def _call(self, cfgp, bp, logp) -> int:
+        return self._run(cfgp, bp, len(self._bounds), self._ptr["st"], self._ptr["x"],
+                         self._ptr["z"], self._ptr["work"], logp, self._log.shape[0],
+                         1 if self._pause else 0)
 
     def _outcome(self, code) -> Outcome:
         return outcome_of(self, code)
-
-    def rows(self) -> int:
-        return int(self._st[5])
 
 
 def outcome_of(integrator, code, cls=Outcome, **extra) -> Outcome:

@@ -91,6 +91,38 @@ _HEADER = r"""
 typedef int (*se3_fn_t)(const double*, double*, double*);
 """
 
+#: the step limits both compiled integrators share (this one and :mod:`se3drake.run.
+#: stiff_c`, whose C includes it): Drake's next sample time and the target of a step.
+STEP_LIMITS_C = r"""
+/* LeafSystem's GetNextSampleTime: the first offset + k p after t */
+static double se3_next_sample(double offset, double period, double t) {
+  if (t < offset) return offset;
+  const double k = (double)(long long)ceil((t - offset) / period);
+  double next = offset + k * period;
+  if (next <= t) next = offset + (k + 1.0) * period;
+  return next;
+}
+
+/* IntegrateNoFurtherThanTime(te, boundary): the next timed event te, the AdvanceTo
+   boundary, the maximum step (stretched by 1.01 toward an event, never past a
+   boundary); *timed: the step, if it reaches its target, ends at the event te */
+static double se3_step_target(double t, double te, double boundary, double max_step,
+                              int* timed) {
+  int reached_boundary = 0;
+  double target = INFINITY;
+  *timed = 0;
+  if (te < target) { target = te; *timed = 1; }
+  if (boundary < target) { target = boundary; *timed = 0; reached_boundary = 1; }
+  const double max_time = t + max_step;
+  if ((reached_boundary && max_time < target) ||
+      (!reached_boundary && t + max_step * 1.01 < target)) {
+    target = max_time;
+    *timed = 0;
+  }
+  return target;
+}
+"""
+
 _RUNNER = r"""
 static double se3_wall(void) {
   struct timespec ts;
@@ -195,22 +227,9 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
       /* the per-step unrestricted update: the manifold projections */
       project(x);
       /* IntegrateNoFurtherThanTime(publish, update = inf, boundary) */
-      double publish = INFINITY;
-      if (period > 0.0) {          /* LeafSystem's GetNextSampleTime, offset 0 */
-        const double k = (double)(long long)ceil(t / period);
-        publish = 0.0 + k * period;
-        if (publish <= t) publish = 0.0 + (k + 1.0) * period;
-      }
-      int timed = 0, reached_boundary = 0;
-      double target = INFINITY;
-      if (publish < target) { target = publish; timed = 1; }
-      if (boundary < target) { target = boundary; timed = 0; reached_boundary = 1; }
-      const double max_time = t + max_step;
-      if ((reached_boundary && max_time < target) ||
-          (!reached_boundary && t + max_step * 1.01 < target)) {
-        target = max_time;
-        timed = 0;
-      }
+      const double publish = period > 0.0 ? se3_next_sample(0.0, period, t) : INFINITY;
+      int timed;
+      const double target = se3_step_target(t, publish, boundary, max_step, &timed);
       const double h_max = target - t;
       /* StepOnceErrorControlledAtMost(h_max) */
       const double t0 = t;
@@ -379,4 +398,4 @@ def runner_source(function_names: Sequence[str], sizes: Sequence[int], n: int) -
             + f"static se3_fn_t const se3_functions[] = {{{', '.join(function_names)}}};\n"
             + "static const int se3_function_sizes[] = {"
             + ", ".join(str(int(s)) for s in sizes) + "};\n"
-            + _RUNNER)
+            + STEP_LIMITS_C + _RUNNER)

@@ -43,7 +43,7 @@ import numpy as np
 
 from se3drake.core._system import describe_state
 from se3drake.run.batch import (COMPLETED, FAILED, MIN_STEP, PAUSED, STATE_NOT_FINITE,
-                                STEPPERS, CompiledIntegrator, check_stepper, unsupported)
+                                CompiledIntegrator, unsupported)
 from se3drake.run.watch import RunWatch, failure_message
 
 #: the C integrator comes back to Python (progress, Ctrl-C) after this many wall seconds

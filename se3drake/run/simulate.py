@@ -24,7 +24,8 @@ from se3drake.core.parameters import without_runtime_values
 from se3drake.loops.position_loop import build_position_loop
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
-from se3drake.run.compiled_run import check_stepper, fallback_notice, keep, stepper_for
+from se3drake.run.batch import check_stepper
+from se3drake.run.compiled_run import fallback_notice, keep, stepper_for
 from se3drake.run.stiff_run import run_if_opted_in
 from se3drake.run.watch import RunWatch, advance, conclude
 from se3drake.scenarios.common import Simulation

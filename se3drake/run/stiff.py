@@ -41,8 +41,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from se3drake.run.batch import (LOG_FULL, PAUSED, Outcome,
-                                accuracy_in_use, outcome_of, start_run)
+from se3drake.run.batch import (Outcome, _CRun, accuracy_in_use, outcome_of,
+                                start_run)
 from se3drake.run.compiled_build import build_library, cache_dir
 from se3drake.run.compiled_trace import block_type
 from se3drake.run.radau_c import work_size
@@ -179,7 +179,7 @@ class StiffOutcome(Outcome):
     discrete: Dict[str, Any] = field(default_factory=dict)
 
 
-class StiffIntegrator:
+class StiffIntegrator(_CRun):
     """A compiled loop run by the stiff C integrator.
 
     Args:
@@ -346,41 +346,11 @@ class StiffIntegrator:
         self._pause = pause
         return self.proceed()
 
-    def resume(self) -> StiffOutcome:
-        """Go on from where the last call returned (after ``PAUSED``)."""
-        return self._outcome(self.proceed())
-
-    def proceed(self) -> int:
-        """:meth:`resume` returning only the runner's code."""
-        ffi, p = self._ffi, self._ptr
-        cfgp = ffi.cast("double*", self._cfg.ctypes.data)
-        bp = ffi.cast("double*", self._bounds.ctypes.data)
-        while True:
-            logp = ffi.cast("double*", self._log.ctypes.data)
-            code = self._stiff(self._c_lib, cfgp, bp, len(self._bounds), p["st"], p["x"],
-                               p["z"], p["work"], logp, self._log.shape[0],
-                               1 if self._pause else 0, p["scfg"], p["dst"])
-            if code != LOG_FULL:
-                return code
-            grown = np.zeros((2 * self._log.shape[0] + 16, self.row_size))
-            grown[:self._log.shape[0]] = self._log
-            self._log = grown
-
-    def outcome(self, code: int = PAUSED) -> StiffOutcome:
-        """The outcome of the run as it is now (``code``: what the runner returned)."""
-        return self._outcome(code)
-
-    @property
-    def time(self) -> float:
-        """The time the run has reached."""
-        return float(self._st[0])
-
-    @property
-    def watch_steps(self) -> int:
-        return int(self._st[3])
-
-    def rows(self) -> int:
-        return int(self._st[5])
+    def _call(self, cfgp, bp, logp) -> int:
+        p = self._ptr
+        return self._stiff(self._c_lib, cfgp, bp, len(self._bounds), p["st"], p["x"],
+                           p["z"], p["work"], logp, self._log.shape[0],
+                           1 if self._pause else 0, p["scfg"], p["dst"])
 
     def stats(self) -> Dict[str, int]:
         """The integrator's counts so far (:class:`StiffOutcome`)."""

@@ -62,6 +62,7 @@ value), radau_c's 16..28, 29 initialised.  Return codes are batch_c's.
 
 from __future__ import annotations
 
+from se3drake.run.batch_c import STEP_LIMITS_C
 from se3drake.run.radau_c import RADAU_SOURCE
 
 #: the library's declarations, for cffi.
@@ -144,19 +145,10 @@ static int se3s_check(const se3s_lib_t* L, const double* cfg, double* st, const 
 
 def stiff_source() -> str:
     """The stiff runner's C (one library for every loop)."""
-    return _PRELUDE + RADAU_SOURCE + _LOOP
+    return _PRELUDE + STEP_LIMITS_C + RADAU_SOURCE + _LOOP
 
 
 _LOOP = r"""
-/* the next time of a periodic event after t (LeafSystem's GetNextSampleTime) */
-static double se3s_next_sample(double offset, double period, double t) {
-  if (t < offset) return offset;
-  const double k = ceil((t - offset) / period);
-  double next = offset + k * period;
-  if (next <= t) next = offset + (k + 1.0) * period;
-  return next;
-}
-
 /* the holds' discrete updates marked due: every input first (the state before the
    updates), then the releases (from the old buffers) and the samples */
 static int se3s_holds_update(const se3s_lib_t* L, const double* scfg, double* dst,
@@ -204,8 +196,8 @@ static double se3s_holds_next(const double* scfg, double t) {
   double te = INFINITY;
   for (int j = 0; j < H; ++j) {
     const double* hc = scfg + 7 + 8 * j;
-    te = se3s_min(te, se3s_next_sample(0.0, hc[2], t));
-    if (hc[3] > 0.0) te = se3s_min(te, se3s_next_sample(hc[3], hc[2], t));
+    te = se3s_min(te, se3_next_sample(0.0, hc[2], t));
+    if (hc[3] > 0.0) te = se3s_min(te, se3_next_sample(hc[3], hc[2], t));
   }
   return te;
 }
@@ -216,8 +208,8 @@ static void se3s_holds_mark(const double* scfg, double* dst, double t0, double t
   for (int j = 0; j < H; ++j) {
     const double* hc = scfg + 7 + 8 * j;
     double* d = dst + (int)hc[6];
-    if (se3s_next_sample(0.0, hc[2], t0) == te) d[0] = 1.0;
-    if (hc[3] > 0.0 && se3s_next_sample(hc[3], hc[2], t0) == te) d[1] = 1.0;
+    if (se3_next_sample(0.0, hc[2], t0) == te) d[0] = 1.0;
+    if (hc[3] > 0.0 && se3_next_sample(hc[3], hc[2], t0) == te) d[1] = 1.0;
   }
 }
 
@@ -287,19 +279,11 @@ int se3_stiff_run(const se3s_lib_t* L, const double* cfg, const double* bounds, 
       if (H && se3s_holds_update(L, scfg, dst, st, t, x, n, z, y, R->g)) { code = 1; goto done; }
       /* the next timed event: the publish, the holds' events */
       double publish = INFINITY;
-      if (period > 0.0) publish = se3s_next_sample(0.0, period, t);
+      if (period > 0.0) publish = se3_next_sample(0.0, period, t);
       const double held = H ? se3s_holds_next(scfg, t) : INFINITY;
       const double te = se3s_min(publish, held);
-      int timed = 0, reached_boundary = 0;
-      double target = INFINITY;
-      if (te < target) { target = te; timed = 1; }
-      if (boundary < target) { target = boundary; timed = 0; reached_boundary = 1; }
-      const double max_time = t + max_step;
-      if ((reached_boundary && max_time < target) ||
-          (!reached_boundary && t + max_step * 1.01 < target)) {
-        target = max_time;
-        timed = 0;
-      }
+      int timed;
+      const double target = se3_step_target(t, te, boundary, max_step, &timed);
       const double h_max = target - t;
       double taken = 0.0;
       const int rc = se3s_radau_step(R, cfg, scfg, st, t, x, x0, h_max, &taken);

@@ -295,3 +295,20 @@ def test_api_simulate_takes_the_stepper(capsys):
     se3drake.simulate("thesis/fig3_4_path_circle_alpha3", duration=0.2, stepper="compiled")
     err = capsys.readouterr().err
     assert "compiled stepper cannot run this loop" in err and "path-following" in err
+
+
+def test_attitudes_are_computed_on_first_read_and_are_rotations():
+    """A RunResult's R is computed from the logged states when first read (the run does
+    not pay for it) and is what the plant's own map gives: rotations to round-off,
+    equal to ``plant.rotation_from_state`` row by row."""
+    sc = load_scenario(ROOT / "diagrams/thesis/fig5_6_quaternion_upside_down.yaml")
+    res = run(sc, duration=2.0, progress=False)
+    assert "R" not in res.__dict__ and callable(res.extra["rotations"])
+    R = res.R
+    assert "rotations" not in res.extra and res.R is R       # computed once, then kept
+    plant = LoopRunner(sc).plant
+    for k in (0, len(res.t) // 2, -1):
+        assert np.array_equal(R[k], np.asarray(plant.rotation_from_state(res.state[k])))
+    # |q| = 1 up to one step's drift (the projection runs at the start of every step)
+    err = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max()
+    assert err < 1e-9 and np.all(np.linalg.det(R) > 0)

@@ -89,11 +89,15 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
                      f"{r['bare_x_real_time']:,.0f} | {r['first_x_real_time']:,.0f} | "
                      f"{r['compiled_over_bare']:.2f} | {'yes' if r['same'] else 'NO'} | "
                      f"{_met(r['compiled_x_real_time'], r['target'])} |")
-        L += ["", "What limits *compiled* against *bare*: the Python of a call around the C "
-              "run (the initial state set by the loop's own helpers, the RunResult with the "
-              "rotations of every logged sample, computed in numpy as the Drake path does, so "
-              "that the numbers are the same to the bit).  *first* pays for building the "
-              "diagrams and loading the library.", ""]
+        worst = max((r["compiled_over_bare"] for r in runs if "skipped" not in r),
+                    default=float("nan"))
+        L += ["", f"*compiled / bare* at most {worst:.2f} (target: within 20 %, "
+              f"{'met' if worst <= 1.2 else 'not met'}).  What it is: the Python of a call "
+              "around the C run (the initial state set by the loop's own helpers, the "
+              "RunResult; its attitudes R are computed from the logged states on first "
+              "read, as the Drake path computes them, so a run that does not read them "
+              "does not pay for them).  *first* pays for building the diagrams and "
+              "loading the library.", ""]
     ch6 = study.get("chapter6")
     if ch6:
         d, s6 = ch6["drake"], ch6["stiff"]

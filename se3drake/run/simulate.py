@@ -201,7 +201,9 @@ class RunResult:
         t: sample times (N,).
         state: native plant states (N, n).
         x, v: position and velocity (N, 3).
-        R: attitude (N, 3, 3).
+        R: attitude (N, 3, 3); a run may give it as ``None`` with
+            ``extra["rotations"]`` a function of no argument, and then it is computed
+            on first read (:func:`_collect`: the run itself does not pay for it).
         Omega: body angular velocity (N, 3).
         u: control (N, 4) = (u1, tau1, tau2, tau3).
         wall_time_s: wall-clock time of the integration.
@@ -233,6 +235,19 @@ class RunResult:
     #: ``compiled`` (the compiled integrator, :mod:`se3drake.run.compiled_run`) or
     #: ``drake`` (Drake's Simulator): what stepped the loop.
     stepper: str = "drake"
+
+    def __post_init__(self):
+        if self.R is None and callable(self.extra.get("rotations")):
+            del self.R                   # read through __getattr__, once
+
+    def __getattr__(self, name):
+        # Only called for a missing attribute: R given lazily (see the class doc).
+        if name == "R":
+            make = self.__dict__.get("extra", {}).pop("rotations", None)
+            if make is not None:
+                self.R = make()
+                return self.R
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
 
 def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional[bool] = None,
@@ -338,21 +353,24 @@ def _collect(scenario, runner, logs, steps, loop, wall):
     n = min(len(t), U.shape[0])
     t, S, U = t[:n], S[:n], U[:n]
     plant = runner.plant
-    with np.errstate(all="ignore"):      # a diverged run's last samples may overflow
-        R = rotations(plant, S)
     na = plant.num_states - 9
     extra = {}
     if "estimator" in logs:
         E = logs["estimator"][1]
         m = min(n, E.shape[0])
-        t, S, U, R, E = t[:m], S[:m], U[:m], R[:m], E[:m]
+        t, S, U, E = t[:m], S[:m], U[:m], E[:m]
         extra["R_hat"] = E[:, 0:9].reshape(-1, 3, 3)
         extra["b_hat"] = E[:, 9:12]
     for key in ("command", "applied_command", "clipped", "actuator_state", "applied_control"):
         if key in logs:
             ts, D = logs[key]
             extra[key] = _resample(ts, D, t)
-    return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U, wall,
+
+    def attitudes():
+        with np.errstate(all="ignore"):  # a diverged run's last samples may overflow
+            return rotations(plant, S)
+    extra["rotations"] = attitudes       # R on first read: the run does not pay for it
+    return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], None, S[:, 6 + na:9 + na], U, wall,
                      int(steps), loop, extra, runner.backend)
 
 

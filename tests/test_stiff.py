@@ -12,6 +12,7 @@ sample-and-hold in C) against known solutions and against Drake.
   semantics say, in both runs.
 """
 
+import json
 import math
 import types
 
@@ -251,3 +252,25 @@ def test_simulate_run_takes_the_stiff_integrator_when_opted_in(monkeypatch, caps
     drake = run(other, duration=0.1, progress=False)
     assert "stiff" not in drake.extra and drake.status == "completed"
     assert "runge_kutta3" in capsys.readouterr().err
+
+
+def test_stepper_stiff_on_the_command_line(tmp_path, capsys):
+    """``se3drake simulate --stepper stiff``: the run the stiff integrator makes (the same
+    steps and final state as run_stiff), recorded as ``stepper: stiff`` in summary.json;
+    a loop it does not take runs on Drake's Simulator with one line saying why."""
+    from se3drake.cli.app import main
+    direct = run_stiff(load_scenario(HIL), duration=0.5)
+    out = tmp_path / "stiff"
+    assert main(["simulate", str(HIL), "--stepper", "stiff", "--duration", "0.5",
+                 "--no-plots", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stepper"] == "stiff" and summary["steps"] == direct.steps
+    assert summary["final_position_error_m"] == pytest.approx(
+        float(np.linalg.norm(direct.x[-1] - direct.scenario.target_position)), rel=1e-12)
+    other = load_scenario(HIL)
+    other.simulation.integrator = "runge_kutta3"
+    capsys.readouterr()
+    res = run(other, duration=0.1, progress=False, stepper="stiff")
+    assert res.stepper == "drake" and "stiff" not in res.extra
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--stepper stiff" in err and "runge_kutta3" in err

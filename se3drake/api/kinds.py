@@ -32,7 +32,7 @@ from typing import Any, Dict, Optional, Sequence, Tuple
 from se3drake.core.errors import InputError
 from se3drake.reports.run_outputs import (write_formation_outputs, write_outputs,
                                           write_path_outputs)
-from se3drake.run.batch import check_stepper
+from se3drake.run.batch import SIMULATE_STEPPERS, check_stepper
 from se3drake.run.compiled_run import fallback_notice
 from se3drake.run.formation_run import FormationRunResult, run_formation, summarize_formation
 from se3drake.run.path_run import PathRunResult, run_path_scenario, summarize_path
@@ -60,7 +60,7 @@ from se3drake.studies.stability import linearize_scenario
 def drake_stepper(stepper, what):
     """A kind that runs on Drake's Simulator only: ``stepper`` checked, and the notice
     when the compiled stepper was asked for."""
-    if check_stepper(stepper) == "compiled" and stepper is not None:
+    if check_stepper(stepper, SIMULATE_STEPPERS) != "drake" and stepper is not None:
         sys.stderr.write(fallback_notice(f"it runs position-loop scenarios, not {what}"))
 
 

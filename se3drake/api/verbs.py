@@ -37,7 +37,7 @@ from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.core.geometry import euler_to_rotation
 from se3drake.core.limits import check_duration
 from se3drake.loops.position_loop import PositionLoop
-from se3drake.run.batch import check_stepper
+from se3drake.run.batch import SIMULATE_STEPPERS, check_stepper
 from se3drake.run.compiled_run import fallback_notice
 from se3drake.run.simulate import configure_simulator
 from se3drake.run.watch import RunWatch, advance, conclude
@@ -161,7 +161,7 @@ def simulate(scenario_or_loop=None, duration: Optional[float] = None,
         if backend is not None:
             raise ValueError("simulate: backend applies to scenarios; a loop built in "
                              "Python runs its own diagram")
-        if check_stepper(stepper) == "compiled" and stepper is not None:
+        if check_stepper(stepper, SIMULATE_STEPPERS) != "drake" and stepper is not None:
             sys.stderr.write(fallback_notice("a loop built in Python runs its own diagram"))
         return _simulate_loop(scenario_or_loop, duration, initial, progress, max_wall_time)
     kind, sc, path = _resolve(scenario_or_loop, duration)

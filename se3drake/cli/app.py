@@ -1,7 +1,7 @@
 """The ``se3drake`` command line.
 
     se3drake simulate [SCENARIO] [--out DIR] [--duration S] [--meshcat] [--no-plots]
-                      [--backend compiled|diagram] [--stepper compiled|drake]
+                      [--backend compiled|diagram] [--stepper compiled|drake|stiff]
     se3drake linearize [SCENARIO] [--out DIR]
     se3drake delay-margin SCENARIO [--out DIR] [--scale-gains NAME=f1,f2,...]
                           [--max-delay S] [--no-simulate]
@@ -140,11 +140,13 @@ def _parser():
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     s.add_argument("--progress", action="store_true", help="always show progress")
     _backend_option(s)
-    s.add_argument("--stepper", choices=("compiled", "drake"), default=None,
+    s.add_argument("--stepper", choices=("compiled", "drake", "stiff"), default=None,
                    help="compiled: the compiled integrator steps the loop in C, no Python "
                    "per step (the same steps and numbers as Drake's Simulator); drake: "
-                   "Drake's Simulator (default: compiled where it runs the loop, else Drake's "
-                   "Simulator; asked for and not possible, a one-line notice says why)")
+                   "Drake's Simulator; stiff: RADAU5 in C for the stiff Chapter 6 rotor "
+                   "models (not radau3 step for step; also SE3DRAKE_STIFF=1) (default: "
+                   "compiled where it runs the loop, else Drake's Simulator; asked for and "
+                   "not possible, a one-line notice says why)")
     s.set_defaults(func="_cmd_simulate")
 
     lz = sub.add_parser("linearize", help="eigenvalue stability report at hover, reduced "

@@ -105,7 +105,7 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
               "", "The stiff compiled integrator (`se3drake/run/stiff.py`: RADAU5, the "
               "3-stage Radau IIA of Hairer and Wanner, in C with a finite-difference "
               "Jacobian kept while Newton converges, the sample-and-hold delay lines as "
-              "discrete state at Drake's event times; opt in with `SE3DRAKE_STIFF=1`) "
+              "discrete state at Drake's event times; `se3drake simulate --stepper stiff`) "
               "against Drake's radau3 stepping the compiled loop (what `se3drake simulate` "
               "runs).  x real time of the integration (`wall_time_s`) and of the whole "
               "call.", "",

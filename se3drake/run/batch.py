@@ -47,12 +47,16 @@ INTEGRATORS = ("runge_kutta3",)
 #: (``--stepper drake``: the path every loop can take).
 STEPPERS = ("compiled", "drake")
 
+#: a single run may also take the stiff compiled integrator (RADAU5 in C,
+#: :mod:`se3drake.run.stiff`): ``se3drake simulate --stepper stiff``.
+SIMULATE_STEPPERS = STEPPERS + ("stiff",)
 
-def check_stepper(stepper: Optional[str]) -> str:
-    """``stepper`` checked (None: ``compiled``)."""
+
+def check_stepper(stepper: Optional[str], choices: Sequence[str] = STEPPERS) -> str:
+    """``stepper`` checked against ``choices`` (None: ``compiled``)."""
     stepper = "compiled" if stepper is None else stepper
-    if stepper not in STEPPERS:
-        raise ValueError(f"stepper must be one of {', '.join(STEPPERS)}, got {stepper!r}")
+    if stepper not in choices:
+        raise ValueError(f"stepper must be one of {', '.join(choices)}, got {stepper!r}")
     return stepper
 
 

@@ -24,7 +24,7 @@ from se3drake.core.parameters import without_runtime_values
 from se3drake.loops.position_loop import build_position_loop
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
-from se3drake.run.batch import check_stepper
+from se3drake.run.batch import SIMULATE_STEPPERS, check_stepper
 from se3drake.run.compiled_run import fallback_notice, keep, stepper_for
 from se3drake.run.stiff_run import run_if_opted_in
 from se3drake.run.watch import RunWatch, advance, conclude
@@ -265,7 +265,10 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
         max_wall_time: overrides ``scenario.simulation.max_wall_time`` (s).
         stepper: ``compiled`` (the default: the compiled integrator, no Python per step,
             :mod:`se3drake.run.compiled_run`; the same steps, states and logs as Drake's
-            Simulator) or ``drake`` (Drake's Simulator).  A loop the compiled integrator
+            Simulator), ``drake`` (Drake's Simulator) or ``stiff`` (RADAU5 in C,
+            :mod:`se3drake.run.stiff`, for the stiff Chapter 6 loops: not Drake's radau3
+            step for step; a loop it does not take runs on Drake's Simulator with a
+            one-line notice).  A loop the compiled integrator
             does not run (another integrator, noise sources or holds feeding the loop,
             the diagram backend, no C compiler) runs on Drake's Simulator: silently by
             default, with a one-line notice on stderr when ``stepper="compiled"`` was
@@ -279,7 +282,7 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
     T = float(sim.duration if duration is None else duration)
     check_duration(T, "duration")
     runner = None
-    if check_stepper(stepper) == "compiled":
+    if check_stepper(stepper, SIMULATE_STEPPERS) == "compiled":
         resolved = check_backend(backend or sim.backend)
         compiled, why, runner = stepper_for(
             scenario, resolved, lambda expose: LoopRunner(scenario, resolved, expose=expose))
@@ -292,9 +295,9 @@ def run(scenario: Scenario, duration: Optional[float] = None, progress: Optional
         if stepper == "compiled":
             sys.stderr.write(fallback_notice(why))
     runner = runner or LoopRunner(scenario, backend)
-    # opt-in hook (SE3DRAKE_STIFF=1): the stiff compiled integrator, for the loops it takes
+    # --stepper stiff (or SE3DRAKE_STIFF=1): the stiff compiled integrator, where it runs
     stiff = run_if_opted_in(scenario, runner, T, result_type=RunResult, partial=partial,
-                            max_wall_time=max_wall_time)
+                            max_wall_time=max_wall_time, asked=stepper == "stiff")
     if stiff is not None:
         return stiff
     loop = runner.loop

@@ -9,7 +9,8 @@ numbers, and collects the loggers' rows into the same RunResult (the type is pas
 this module does not import :mod:`se3drake.run.simulate`, which calls it).
 :func:`stiff_unsupported` says why a scenario cannot run here (the caller keeps Drake's
 Simulator).  :func:`run_if_opted_in` is simulate.run's opt-in hook
-(``SE3DRAKE_STIFF=1``); :func:`se3drake.run.stiff_scenario.run_stiff` is the entry from
+(``stepper="stiff"``, ``se3drake simulate --stepper stiff``, or ``SE3DRAKE_STIFF=1``
+for every run of a process); :func:`se3drake.run.stiff_scenario.run_stiff` is the entry from
 a scenario alone.
 
 What it leaves to the Drake path: progress lines while the C runs (a 60 s Chapter 6
@@ -54,15 +55,18 @@ def opted_in() -> bool:
 
 
 def run_if_opted_in(scenario: Scenario, runner, duration: float, *, result_type,
-                    partial: bool = False, max_wall_time: Optional[float] = None):
-    """simulate.run's hook: with ``SE3DRAKE_STIFF=1`` and a scenario the stiff compiled
-    integrator takes, its RunResult (:func:`run_on`); otherwise None (a one-line notice
-    says why, when opted in), and the caller runs Drake's Simulator."""
-    if not opted_in():
+                    partial: bool = False, max_wall_time: Optional[float] = None,
+                    asked: bool = False):
+    """simulate.run's hook: when the stiff stepper was ``asked`` for (``--stepper stiff``)
+    or ``SE3DRAKE_STIFF=1`` is set, and the stiff compiled integrator takes the
+    scenario, its RunResult (:func:`run_on`); otherwise None (a one-line notice says
+    why, when it was asked for), and the caller runs Drake's Simulator."""
+    if not (asked or opted_in()):
         return None
     why = stiff_unsupported(scenario, runner)
     if why is not None:
-        sys.stderr.write(f"se3drake: {OPT_IN}: the stiff compiled integrator does not take "
+        who = "--stepper stiff" if asked else OPT_IN
+        sys.stderr.write(f"se3drake: {who}: the stiff compiled integrator does not take "
                          f"this scenario ({why}); running Drake's Simulator\n")
         return None
     return run_on(scenario, runner, duration, result_type=result_type, partial=partial,
@@ -147,5 +151,7 @@ def _result(scenario, runner, out, result_type):
     extra = {key: logs[key][1][:n] for key in ("command", "applied_command", "clipped",
                                                "actuator_state", "applied_control")
              if key in logs}
-    return result_type(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U,
-                     out.wall, out.steps, runner.loop, extra, "compiled")
+    res = result_type(scenario, t, S, S[:, 0:3], S[:, 3:6], R, S[:, 6 + na:9 + na], U,
+                      out.wall, out.steps, runner.loop, extra, "compiled")
+    res.stepper = "stiff"
+    return res

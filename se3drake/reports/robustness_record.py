@@ -15,6 +15,7 @@ import numpy as np
 
 from se3drake.core.outputs import atomic_write_text, strict_json
 from se3drake.core.files import analysis_dir
+from se3drake.reports.robustness_integral import integral_every_run, integral_sections
 from se3drake.reports.robustness_report import DEFAULT_NAME, FIGURES, _figure, _save
 from se3drake.studies.robustness_predictions import corrected_offset, steady_offset
 from se3drake.studies.robustness_record import _law_of, _scenario_of, record_study
@@ -294,8 +295,9 @@ def record_markdown(study: Dict[str, Any], figures_dir="figures") -> str:
         "![mass](" + f"{figures_dir}/{FIGURES[1]}" + ")", "",
         f"Every run of the sweeps (final distance after {T:g} s; filled: converged, hollow: "
         "not) against the predicted equilibrium offset (solid: static; dashed, wind: with "
-        "the attitude bias). Runs far past a threshold may still be moving at the end.", "",
-        "## Every run", ""]
+        "the attitude bias). Runs far past a threshold may still be moving at the end.", ""]
+    lines += integral_sections(study)
+    lines += ["## Every run", ""]
     for e in loops:
         lines += [f"### {e['label']}", ""]
         for name in ("wind", "mass_up", "mass_down"):
@@ -305,6 +307,7 @@ def record_markdown(study: Dict[str, Any], figures_dir="figures") -> str:
                 f"{r['value']:.5g}{unit} → {r['final_error_m']:.3f} m"
                 + ("" if r["converged"] else " ✗") for r in ch["evaluations"]))
         lines.append("")
+    lines += integral_every_run(study)
     lines += ["✗: not converged (outside the ball at the end, or a run that did not "
               "complete).", ""]
     return "\n".join(lines)

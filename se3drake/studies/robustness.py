@@ -38,8 +38,8 @@ What a sample changes (:meth:`RobustnessSetup.scenario`)
       ``vehicle.mass`` stays their sum); ``inertia_scale`` scales ``vehicle.inertia``.
       The controller keeps the nominal values: ``controller_model`` is set to the
       scenario's model (its ``controller_model`` where given, else the vehicle's
-      nominal mass, inertia and gravity), so at scale 1.2 the controller's model is
-      20 % light.
+      nominal mass, inertia and gravity; its drag model, for the drag-aware
+      feed-forward, where given), so at scale 1.2 the controller's model is 20 % light.
     * ``wind_speed`` (with ``wind_direction_deg``) is a ``!ConstantWind`` of that
       horizontal velocity; ``turbulence`` a ``!DrydenWind`` (``mean_speed`` W20,
       ``direction``, ``altitude: 10 m``, a seed drawn per sample).  Either replaces
@@ -281,8 +281,9 @@ class RobustnessSetup(SampleSetup):
         p = sample.get("parameters") or {}
         sc = copy.deepcopy(base)
         nom = nominal_model(base)
-        sc.controller_model = ControllerModel(mass=nom["mass"], inertia=nom["inertia"],
-                                              gravity=nom["gravity"])
+        sc.controller_model = ControllerModel(
+            mass=nom["mass"], inertia=nom["inertia"], gravity=nom["gravity"],
+            drag=copy.deepcopy(getattr(base.controller_model, "drag", None)))
         s = p.get("mass_scale")
         if s is not None:
             sc.vehicle.mass = float(base.vehicle.mass) * float(s)

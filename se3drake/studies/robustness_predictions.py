@@ -8,6 +8,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from se3drake.blocks.control.attitude_stabilizer import ModifiedTrace
+from se3drake.blocks.control.integral_saturation import INTEGRAND_PEAK, IntegralNestedSaturation
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.control.saturated_pd import SaturatedPD
 from se3drake.scenarios.tracking import Scenario, controller_value
@@ -36,6 +37,8 @@ def steady_offset(law, force_per_mass: float, axis: int = 0) -> float:
     if isinstance(law, SaturatedPD):
         M, kx = float(np.asarray(law.M, float)[axis]), float(np.asarray(law.kx, float)[axis])
         return math.inf if a >= M else (M / kx) * math.atanh(a / M)
+    if isinstance(law, IntegralNestedSaturation):
+        return _integral_offset(law, a, axis)
     raise TypeError(f"steady_offset: no prediction for {type(law).__name__}")
 
 
@@ -49,6 +52,10 @@ def force_for_offset(law, offset: float, axis: int = 0) -> float:
     if isinstance(law, SaturatedPD):
         M, kx = float(np.asarray(law.M, float)[axis]), float(np.asarray(law.kx, float)[axis])
         return M * math.tanh(kx * e / M)
+    if isinstance(law, IntegralNestedSaturation):
+        M1, M2, K1, K2, KI, MI = _integral_gains(law, axis)
+        t1 = math.tanh(K1 * e / M1)
+        return M2 * math.tanh((M1 * t1 + _leak_balance(law, e, axis)) / M2)
     raise TypeError(f"force_for_offset: no prediction for {type(law).__name__}")
 
 
@@ -60,7 +67,62 @@ def holding_limit(law, axis: int = 0) -> float:
         return M2 * math.tanh(M1 / M2)
     if isinstance(law, SaturatedPD):
         return float(np.asarray(law.M, float)[axis])
+    if isinstance(law, IntegralNestedSaturation):
+        return float(max(force_for_offset(law, e, axis) for e in _offset_grid(law, axis)))
     raise TypeError(f"holding_limit: no prediction for {type(law).__name__}")
+
+
+# --------------------------------------------------------------------------
+# The integral law (5.1) + z (se3drake.blocks.control.integral_saturation)
+# --------------------------------------------------------------------------
+def _integral_gains(law, axis):
+    return tuple(float(np.asarray(getattr(law, n), float)[axis])
+                 for n in IntegralNestedSaturation.RUNTIME_FIELDS)
+
+
+def no_offset_limit(law, axis: int = 0) -> float:
+    """The largest constant force per unit of controller mass (m/s^2) the integral law
+    holds with no offset, ``M2 tanh(MI/M2)`` (its equilibrium z* stays inside the
+    leak-free band |z| <= MI)."""
+    M1, M2, K1, K2, KI, MI = _integral_gains(law, axis)
+    return M2 * math.tanh(MI / M2)
+
+
+def _leak_balance(law, offset: float, axis: int = 0) -> float:
+    """z at rest with the position offset ``offset`` > 0 (e_v = 0, s = K1 e): where the
+    leak balances the integrand, ``lambda (z - MI)^2 = (KI/K1) M1 t1 (1 - t1^2)``, so
+    ``z = MI + (M1 - MI) sqrt(t1 (1 - t1^2) / (4 G))`` (``t1 = tanh(K1 e / M1)``,
+    ``lambda = 4 G (KI/K1) M1 / (M1 - MI)^2``; KI cancels).  At e = 0: MI, the edge of
+    the leak-free band."""
+    M1, M2, K1, K2, KI, MI = _integral_gains(law, axis)
+    t1 = math.tanh(K1 * abs(float(offset)) / M1)
+    return MI + (M1 - MI) * math.sqrt(max(t1 * (1.0 - t1 * t1), 0.0) / (4.0 * INTEGRAND_PEAK))
+
+
+def _offset_grid(law, axis):
+    M1, M2, K1, K2, KI, MI = _integral_gains(law, axis)
+    return np.linspace(0.0, 6.0 * M1 / K1, 2401)
+
+
+def _integral_offset(law, a: float, axis: int) -> float:
+    """The smallest equilibrium offset of the integral law against the force per unit
+    of controller mass ``a``: 0 up to :func:`no_offset_limit`; past it the leak's
+    balance (:func:`_leak_balance`), the first e with ``force_for_offset(e) = a``
+    (the demand rises to a maximum and falls back to ``M2 tanh((M1 + MI)/M2)`` as sigma1
+    saturates, so the first crossing is the equilibrium reached from rest); inf past
+    the maximum."""
+    if a <= no_offset_limit(law, axis):
+        return 0.0
+    grid = _offset_grid(law, axis)
+    D = np.array([force_for_offset(law, e, axis) for e in grid])
+    above = np.nonzero(D >= a)[0]
+    if above.size == 0:
+        return math.inf
+    lo, hi = float(grid[above[0] - 1]), float(grid[above[0]])
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if force_for_offset(law, mid, axis) < a else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def _jet_gains(law, offset: float, axis: int = 0) -> Tuple[float, float]:
@@ -83,6 +145,14 @@ def _jet_gains(law, offset: float, axis: int = 0) -> Tuple[float, float]:
         M, kx, kv = (float(np.asarray(v, float)[axis]) for v in (law.M, law.kx, law.kv))
         t = math.tanh(kx * e / M)
         return kv * (1.0 - t * t), kx * (1.0 - t * t)
+    if isinstance(law, IntegralNestedSaturation):
+        # as (5.1) with z inside sigma2 (z at its rest value) and the integrator's
+        # d2z/dt2 = (KI/K1) sigma1'(1 - 3 tanh^2) ds/dt along the model (dz/dt = 0 at rest)
+        M1, M2, K1, K2, KI, MI = _integral_gains(law, axis)
+        t1 = math.tanh(K1 * e / M1)
+        t2 = math.tanh((M1 * t1 + _leak_balance(law, e, axis)) / M2)
+        d1, d2 = 1.0 - t1 * t1, 1.0 - t2 * t2
+        return d2 * (K2 + d1 * K1 / K2), d2 * d1 * (K1 + (KI / K2) * (1.0 - 3.0 * t1 * t1))
     raise TypeError(f"no jet gains for {type(law).__name__}")
 
 

@@ -21,6 +21,7 @@ from se3drake.run.simulate import build, configure_simulator, initialize_context
 from se3drake.scenarios.robustness import RobustnessSpec
 from se3drake.scenarios.tracking import Scenario, load_scenario
 from se3drake.studies.robustness import RobustnessSetup, run_robustness
+from se3drake.studies.robustness_integral import integral_study
 from se3drake.studies.robustness_predictions import (
     attitude_bias_factor,
     corrected_offset,
@@ -145,8 +146,12 @@ def equilibrium_diagnostic(sc: Scenario, spec: RobustnessSpec, parameters: Dict[
             "thrust_angle_rad": float(math.acos(max(-1.0, min(1.0, c))))}
 
 
-def record_study(workers: int = 2, stream=None, settings=None) -> Dict[str, Any]:
-    """Run the record's sweeps, holding checks and diagnostics (module doc)."""
+def record_study(workers: int = 2, stream=None, settings=None, integral=True,
+                 integral_settings=None) -> Dict[str, Any]:
+    """Run the record's sweeps, holding checks and diagnostics (module doc) and, with
+    ``integral``, the rows with integral action and the drag-aware feed-forward
+    (:func:`se3drake.studies.robustness_integral.integral_study`, its settings updated by
+    ``integral_settings``) under ``"integral"``; ``"runs"`` counts both."""
     stream = sys.stderr if stream is None else stream   # resolved per call
     from concurrent.futures import ProcessPoolExecutor
 
@@ -206,6 +211,9 @@ def record_study(workers: int = 2, stream=None, settings=None) -> Dict[str, Any]
                 entry["diagnostic"] = equilibrium_diagnostic(
                     sc, spec, {"wind_speed": ch["first_failure"]}, T)
             out["loops"].append(entry)
+        if integral:
+            out["integral"] = integral_study(record_loops(), st, ex, workers, stream,
+                                             settings=integral_settings)
     except BaseException:
         _stop_pool(ex)
         raise
@@ -213,7 +221,8 @@ def record_study(workers: int = 2, stream=None, settings=None) -> Dict[str, Any]
         ex.shutdown()
     out["total_wall_time_s"] = time.perf_counter() - t0
     out["runs"] = sum(e["sweep"]["runs"] + len(e.get("holding", [])) +
-                      (1 if "diagnostic" in e else 0) for e in out["loops"])
+                      (1 if "diagnostic" in e else 0) for e in out["loops"]) + \
+        (out["integral"]["runs"] if "integral" in out else 0)
     return out
 
 

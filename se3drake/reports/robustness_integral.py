@@ -42,8 +42,8 @@ def _rows(record_loops, integral) -> List[str]:
     lines = [
         "| loop | stage | wind (m/s): converged up to – first failure | predicted: static / "
         "with κ (with κ against the measured midpoint) | wind held with no offset, "
-        "predicted | heavier (s): converged up to – first failure | predicted | lighter (s): converged down to – "
-        "first failure | predicted | runs |",
+        "predicted | heavier (s): converged up to – first failure | predicted | "
+        "lighter (s): converged down to – first failure | predicted | runs |",
         "|---|---|---|---|---|---|---|---|---|---|"]
     for base in record_loops:
         c, p = base["sweep"]["chains"], base["predictions"]

@@ -46,7 +46,6 @@ from se3drake.studies.delay_margin import max_stable_delay
 from se3drake.studies.delay_margin_open_loop import open_loop
 from se3drake.studies.robustness import RobustnessSetup, drag_of, run_robustness
 from se3drake.studies.robustness_predictions import (
-    _jet_gains,
     attitude_bias_factor,
     force_for_offset,
     no_offset_limit,
@@ -145,8 +144,7 @@ def variant_predictions(sc: Scenario, ff: bool, drag_x: float, tol: float) -> Di
         k0 = _kappa(sc, 0.0, ff)
         out.update(kappa_at_rest=k0,
                    wind_no_offset=m * no_offset_limit(law, 0) / (k0 * drag_x),
-                   mass_no_offset=no_offset_limit(law, 2) / g,
-                   jet_gains_at_rest=list(_jet_gains(law, 0.0, 0)))
+                   mass_no_offset=no_offset_limit(law, 2) / g)
     return out
 
 

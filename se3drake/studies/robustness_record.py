@@ -1,5 +1,6 @@
 """The data of the robustness record: the loops compared, the predictions, the equilibrium
-diagnostic and the record study.
+diagnostic and the record study (with, under ``"integral"``, the rows with integral action
+and the drag-aware feed-forward of :mod:`se3drake.studies.robustness_integral`).
 """
 
 from __future__ import annotations

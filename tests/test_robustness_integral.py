@@ -15,7 +15,12 @@ from concurrent.futures import ProcessPoolExecutor
 import pytest
 
 from se3drake.core.files import shipped
-from se3drake.reports.robustness_integral import integral_every_run, integral_sections
+from se3drake.reports.robustness_integral import (
+    PRICE_FIGURE,
+    integral_every_run,
+    integral_sections,
+    plot_price,
+)
 from se3drake.reports.robustness_record import record_markdown
 from se3drake.scenarios.tracking import load_scenario
 from se3drake.studies import robustness_integral as ri
@@ -89,8 +94,10 @@ def test_the_price_is_overshoot_and_a_later_settling(study):
     assert with_["final_error_m"] < 1e-3 and without["final_error_m"] < 1e-3
 
 
-def test_the_report_renders_the_new_rows_beside_todays(study):
+def test_the_report_renders_the_new_rows_beside_todays(study, tmp_path):
     md = record_markdown(study)
+    assert f"](figures/{PRICE_FIGURE})" in md
+    assert plot_price(study, tmp_path / PRICE_FIGURE).stat().st_size > 10_000
     today, integral = _chains(study)
     e = ri.variant_entries(study["integral"], LABEL)[0]
     w = integral["wind"]

@@ -8,7 +8,11 @@ from __future__ import annotations
 import math
 from typing import Any, Dict, List
 
+from se3drake.reports.robustness_report import _figure, _save
 from se3drake.studies.robustness_integral import VARIANTS, variant_entries
+
+#: The price figure, beside the record's (``figures/``).
+PRICE_FIGURE = "robustness_integral_price.png"
 
 
 def _bracket(ch, nd=3):
@@ -262,7 +266,40 @@ def _price_lines(integral) -> List[str]:
                          f"({100 * m['overshoot_fraction']:.1f} %) | {m['max_distance_m']:.2f} | "
                          f"{_t(m['settling_time_band_s'])} | {_t(m['settling_time_5cm_s'])} | "
                          f"{_e(m['final_error_m'])} |")
+    if all("curve" in p[w] for p in integral["price"] for w in ("without", "with")):
+        lines += ["", f"![the price](figures/{PRICE_FIGURE})", "",
+                  "The manoeuvres: the offset along the initial one, (x − xbar)·u with "
+                  "u = (x(0) − xbar)/|x(0) − xbar| (below 0: past the target), with (5.1) "
+                  "and with the integral; the band is 2 % of the initial distance."]
     return lines + [""]
+
+
+def plot_price(study: Dict[str, Any], path):
+    """The price runs' offsets along the initial one against time, per loop (with and
+    without the integral); None when the study has no curves."""
+    integral = study.get("integral") or {}
+    price = [p for p in integral.get("price", [])
+             if "curve" in p["without"] and "curve" in p["with"]]
+    if not price:
+        return None
+    fig = _figure((8.0, 3.2 * len(price)))
+    for k, p in enumerate(price):
+        ax = fig.add_subplot(len(price), 1, k + 1)
+        for which, name, col in (("without", "(5.1)", "tab:blue"),
+                                 ("with", "(5.1) + integral", "tab:red")):
+            c = p[which]["curve"]
+            ax.plot(c["t"], c["along_m"], color=col, lw=1.2, label=name)
+        b = p["band"] * p["without"]["initial_distance_m"]
+        ax.axhspan(-b, b, color="0.85", zorder=0, label=f"±{100 * p['band']:g} % of the "
+                   "initial distance")
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        ax.set_title(p["label"], fontsize=9)
+        ax.set_ylabel("(x − xbar)·u (m)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    ax.set_xlabel("t (s)")
+    _save(fig, path)
+    return path
 
 
 def _delay_lines(dm) -> List[str]:
@@ -328,4 +365,4 @@ def integral_every_run(study: Dict[str, Any]) -> List[str]:
     return lines
 
 
-__all__ = ["integral_sections", "integral_every_run"]
+__all__ = ["integral_sections", "integral_every_run", "plot_price", "PRICE_FIGURE"]

@@ -15,7 +15,12 @@ import numpy as np
 
 from se3drake.core.outputs import atomic_write_text, strict_json
 from se3drake.core.files import analysis_dir
-from se3drake.reports.robustness_integral import integral_every_run, integral_sections
+from se3drake.reports.robustness_integral import (
+    PRICE_FIGURE,
+    integral_every_run,
+    integral_sections,
+    plot_price,
+)
 from se3drake.reports.robustness_report import DEFAULT_NAME, FIGURES, _figure, _save
 from se3drake.studies.robustness_predictions import corrected_offset, steady_offset
 from se3drake.studies.robustness_record import _law_of, _scenario_of, record_study
@@ -370,6 +375,7 @@ def report(out=None, workers: int = 2, stream=None, settings=None,
     study = record_study(workers=workers, stream=stream, settings=settings)
     figs = out.parent / "figures"
     plot_record(study, figs / FIGURES[0], figs / FIGURES[1])
+    plot_price(study, figs / PRICE_FIGURE)
     atomic_write_text(out, record_markdown(study) + "\n")
     if json_out is not None:
         atomic_write_text(Path(json_out), strict_json(study, indent=1))

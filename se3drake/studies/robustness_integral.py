@@ -64,6 +64,9 @@ SETTINGS = {"wind_max": 20.0, "mass_max_delta": 0.3, "removal_fraction": 0.75,
             "variants": ["feed-forward", "integral", "integral + feed-forward"],
             "parts": ["long", "removal", "price", "delay_margin"]}
 
+#: Points of a manoeuvre's curves (distance, and along the initial offset) kept for the plot.
+CURVE_POINTS = 601
+
 #: The variants, in the report's order.
 VARIANTS = ("feed-forward", "integral", "integral + feed-forward")
 
@@ -245,7 +248,8 @@ def manoeuvre_metrics(sc: Scenario, T: float, band: float) -> Dict[str, Any]:
     """One run of the loop's own manoeuvre (the file's initial state, no disturbance, the
     nominal controller model) for ``T``: the overshoot past the target along the initial
     offset, the largest distance, the settling times into ``band`` times the initial
-    distance and into the 5 cm ball."""
+    distance and into the 5 cm ball; the distance and the offset along the initial one on
+    :data:`CURVE_POINTS` times (``curve``)."""
     s2 = RobustnessSetup(RobustnessSpec(), sc, T).scenario(sc, {"parameters": {}})
     r = run(s2, duration=T, progress=False)
     xbar = np.asarray(sc.target_position, dtype=float)
@@ -253,9 +257,13 @@ def manoeuvre_metrics(sc: Scenario, T: float, band: float) -> Dict[str, Any]:
     d0 = float(np.linalg.norm(e[0]))
     if not d0 > 0.0:
         raise ValueError(f"manoeuvre_metrics: {sc.name} starts at its target: no manoeuvre")
-    over = max(0.0, -float((e @ (e[0] / d0)).min()))
+    along = e @ (e[0] / d0)
+    over = max(0.0, -float(along.min()))
     dist = np.linalg.norm(e, axis=1)
+    grid = np.linspace(0.0, float(r.t[-1]), CURVE_POINTS)
     return {"initial_distance_m": d0, "overshoot_m": over, "overshoot_fraction": over / d0,
+            "curve": {"t": grid.tolist(), "distance_m": np.interp(grid, r.t, dist).tolist(),
+                      "along_m": np.interp(grid, r.t, along).tolist()},
             "max_distance_m": float(dist.max()),
             "settling_time_band_s": settling_time(r.t, dist, band * d0),
             "settling_time_5cm_s": settling_time(r.t, dist, SETTLING_RADIUS),

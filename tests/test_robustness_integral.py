@@ -24,6 +24,7 @@ from se3drake.reports.robustness_integral import (
 from se3drake.reports.robustness_record import record_markdown
 from se3drake.scenarios.tracking import load_scenario
 from se3drake.studies import robustness_integral as ri
+from se3drake.studies.robustness import RobustnessSetup, drag_of
 from se3drake.studies.robustness_predictions import steady_offset
 from se3drake.studies.robustness_record import RECORD, RECORD_COMMAND, predictions
 from se3drake.studies.robustness_sweep import sweep
@@ -123,3 +124,20 @@ def test_the_report_renders_the_new_rows_beside_todays(study, tmp_path):
     runs = "\n".join(integral_every_run(study)) + "\n"
     assert added in md and runs in md
     assert md.replace(added, "", 1).replace(runs, "", 1) == plain
+
+
+def test_a_sample_keeps_the_controllers_drag_model():
+    """The feed-forward rows need it: RobustnessSetup sets the nominal mass, inertia and
+    gravity of the controller's model and keeps its drag (before, every sample dropped
+    it); the plant's drag is the spec's, the wind the sample's."""
+    sc = load_scenario(shipped(REL))
+    spec = ri._spec(REDUCED)
+    v = ri.variant(sc, "integral + feed-forward", drag_of(spec, sc)[0])
+    s2 = RobustnessSetup(spec, v, 1.0).scenario(v, {"parameters": {"wind_speed": 2.0,
+                                                                       "mass_scale": 1.1}})
+    assert s2.controller_model.drag.rotor_drag == REDUCED["rotor_drag"] == s2.drag.rotor_drag
+    assert s2.controller_model.drag is not v.controller_model.drag
+    assert s2.controller_model.mass == 2.0 and s2.vehicle.mass == pytest.approx(2.2)
+    assert s2.wind.velocity == [2.0, 0.0, 0.0]
+    plain = RobustnessSetup(spec, sc, 1.0).scenario(sc, {"parameters": {}})
+    assert plain.controller_model.drag is None

@@ -173,10 +173,20 @@ CASES = {
 
 #: block options beyond a member's defaults that change what the block computes: each
 #: runs once more through the CLI like a member (its Case: the member with the option).
+#: the attitude trackers' integral action runs with the torque it removes (com_offset).
+COM_OFFSET = {"/com_offset": "{offset: [0.02, 0.03, 0.0]}"}
 OPTION_CASES = {
     ("position", "actuator", "Quadrotor"): {
         "allocation: priority": Case("!Quadrotor {allocation: priority}"),
     },
+    ("position", "tracker", "ModifiedTrace"): {
+        "integral: KI": Case("!ModifiedTrace {integral: {KI: 100.0}}", COM_OFFSET)},
+    ("position", "tracker", "QuaternionPD"): {
+        "integral: KI": Case("!QuaternionPD {integral: {KI: 60.0}}",
+                             {"extraction": "!QuaternionExtraction {}", **QUATERNION,
+                              **COM_OFFSET})},
+    ("position", "tracker", "LeeGeometric"): {
+        "integral: KI": Case("!LeeGeometric {integral: {KI: 100.0}}", COM_OFFSET)},
 }
 
 

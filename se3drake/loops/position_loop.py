@@ -49,6 +49,7 @@ from se3drake.blocks.control.systems import (
     AttitudeTracker,
     TranslationalController,
 )
+from se3drake.blocks.environment.com_offset import add_com_offset
 from se3drake.blocks.environment.disturbances import add_disturbance
 from se3drake.blocks.environment.drag import add_drag
 from se3drake.blocks.environment.wind import add_wind
@@ -190,7 +191,8 @@ def build_position_loop(plant, translational, extraction, tracker, *,
                         log_period: Optional[float] = 0.0, builder=None,
                         estimator=None, sensors=None, disturbance=None,
                         actuator=None, sample_and_hold=None, cut_sample_and_hold=False,
-                        reference=None, wind=None, drag=None, controller_model=None):
+                        reference=None, wind=None, drag=None, controller_model=None,
+                        com_offset=None):
     """Connect plant, translational stage, attitude extraction and tracker.
 
     Args:
@@ -257,6 +259,10 @@ def build_position_loop(plant, translational, extraction, tracker, *,
             translational jet is taken along the model with that drag, reading the air's
             velocity from ``wind`` (still air without one).  The actuator and its
             allocation keep the physical vehicle.
+        com_offset: a :class:`~se3drake.blocks.environment.com_offset.CentreOfMassOffset`:
+            the body torque ``u1 r_cm x e3`` of a mass centre off the thrust line (block
+            ``com_offset``, reading the u the plant receives) summed into the plant's
+            ``disturbance`` input.
     Returns:
         PositionLoop.
     Raises:
@@ -380,6 +386,9 @@ def build_position_loop(plant, translational, extraction, tracker, *,
         wrenches.append(add_drag(b, drag, plant, wind_port, control_port=applied))
     elif wind is not None:
         raise ValueError("build_position_loop: wind acts only through drag; give drag too")
+    if com_offset is not None:
+        wrenches.append(add_com_offset(
+            b, com_offset, command_port if act is None else act.GetOutputPort("control")))
     add_wrench_sum(b, plant, wrenches)
     if hold is not None and cut_sample_and_hold:
         if not own:

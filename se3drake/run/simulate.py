@@ -56,7 +56,7 @@ def build(scenario: Scenario, log=True, builder=None):
         extra.update(sample_and_hold=scenario.sample_and_hold)
     if scenario.reference is not None:
         extra.update(reference=ReferenceTrajectory(scenario.reference))
-    for key in ("wind", "drag", "controller_model"):
+    for key in ("wind", "drag", "controller_model", "com_offset"):
         if getattr(scenario, key) is not None:
             extra[key] = getattr(scenario, key)
     return build_position_loop(plant, scenario.translational, scenario.extraction,

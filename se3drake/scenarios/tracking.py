@@ -7,6 +7,7 @@ value, so swapping a block is editing one line::
     translational: !NestedSaturation {M1: [2, 2, 2], M2: [5, 5, 5]}
     translational: !SaturatedPD {kx: [1, 1, 1], kv: [2, 2, 2]}
     translational: !IntegralNestedSaturation {KI: [0.5, 0.5, 0.5], MI: [1, 1, 1]}
+    tracker: !ModifiedTrace {integral: {KI: 100.0, MI: [1, 1, 1], c: 2.0}}
 
 A key a file omits takes the default of its dataclass, stated in each docstring: the
 vehicle of Table 5.1, upright (identity attitude) and at rest (zero velocity and
@@ -34,6 +35,7 @@ from se3drake.blocks.control.heading import ConstantHeading, LookAtPoint, YawRef
 from se3drake.blocks.control.integral_saturation import IntegralNestedSaturation
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.control.saturated_pd import SaturatedPD
+from se3drake.blocks.environment.com_offset import CentreOfMassOffset
 from se3drake.blocks.environment.disturbances import RandomWrench, WrenchPulse
 from se3drake.blocks.environment.drag import Drag
 from se3drake.blocks.environment.wind import ConstantWind, DrydenWind, GustWind
@@ -172,6 +174,9 @@ class Scenario:
     drag: Optional[Drag] = None
     #: the controller's model of mass, inertia and gravity (None: exact, the plant's).
     controller_model: Optional[ControllerModel] = None
+    #: the mass centre off the thrust line: the body torque u1 r_cm x e3 the controller
+    #: does not model (None: none; a tracker's ``integral`` removes its offset).
+    com_offset: Optional[CentreOfMassOffset] = None
 
     #: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`; the
     #: other blocks' are their own classes').
@@ -300,6 +305,17 @@ def validate(sc: Scenario, duration=None):
     check_block(sc.translational, "translational", v.gravity)
     check_block(sc.extraction, "extraction")
     check_block(sc.tracker, "tracker")
+    if getattr(sc.tracker, "integral", None) is not None:
+        K, KOmega = sc.tracker.linear_gains()
+        J = np.asarray(controller_value(sc, "inertia"), dtype=float)
+        try:
+            sc.tracker.integral.check_linear(type(sc.tracker).__name__, J, K, KOmega,
+                                             sc.tracker.error_gain())
+        except ValueError as e:
+            raise InputError(f"tracker (!{type(sc.tracker).__name__}) with the controller's "
+                             f"inertia: {e}") from e
+    if sc.com_offset is not None:
+        check_block(sc.com_offset, "com_offset")
     if sc.extraction.representation != sc.tracker.representation:
         raise InputError(f"extraction ({type(sc.extraction).__name__}) and tracker "
                          f"({type(sc.tracker).__name__}) work on different attitude "
@@ -429,6 +445,32 @@ def model_offset(sc) -> Tuple[float, np.ndarray]:
     m, g = float(sc.vehicle.mass), float(sc.vehicle.gravity)
     mc, gc = (float(controller_value(sc, k)) for k in ("mass", "gravity"))
     return mc / m, np.array([0.0, 0.0, m * g / mc - gc])
+
+
+def hover_torque_offset(sc) -> np.ndarray:
+    """The constant body torque (N m) at hover the controller does not model: a
+    ``com_offset``'s ``m g r_cm x e3`` (the vehicle's m and g), zeros without one."""
+    off = getattr(sc, "com_offset", None)
+    if off is None:
+        return np.zeros(3)
+    return off.hover_torque(sc.vehicle.mass, sc.vehicle.gravity)
+
+
+def unheld_torque_offset(sc) -> Optional[str]:
+    """Why hover at the target is not an equilibrium because of ``com_offset`` (no
+    tracker integral, or one that cannot hold the torque), or None."""
+    if getattr(sc, "com_offset", None) is None:
+        return None
+    integral = getattr(sc.tracker, "integral", None)
+    if integral is None:
+        return ("the mass centre is off the thrust line (com_offset): hover at the target "
+                "is not an equilibrium without the tracker's integral (the loop settles "
+                "with an attitude offset)")
+    try:
+        integral.check(type(sc.tracker).__name__).equilibrium_integral(hover_torque_offset(sc))
+    except ValueError as e:
+        return f"com_offset: {e}"
+    return None
 
 
 def load_robustness(path=None, *, data=None) -> Tuple[Scenario, RobustnessSpec]:

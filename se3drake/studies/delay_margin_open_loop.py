@@ -91,6 +91,8 @@ def build_cut_loop(scenario, log=False):
         extra.update(disturbance=scenario.disturbance)
     if getattr(scenario, "actuator", None) is not None:
         extra.update(actuator=scenario.actuator)
+    if getattr(scenario, "com_offset", None) is not None:
+        extra.update(com_offset=scenario.com_offset)
     return build_position_loop(make_plant(scenario), scenario.translational,
                                scenario.extraction, scenario.tracker,
                                target_position=scenario.target_position, log=log,

@@ -39,7 +39,9 @@ from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.core.errors import InputError
 from se3drake.core.geometry import hat, quat_multiply
 from se3drake.run.simulate import build
-from se3drake.scenarios.tracking import Scenario, model_offset, target_function, validate
+from se3drake.scenarios.tracking import (Scenario, hover_torque_offset, model_offset,
+                                         target_function, unheld_torque_offset, validate)
+from se3drake.studies.stability_integrals import prediction_words, set_integrals
 from se3drake.scenarios.validation import _walk
 
 
@@ -192,8 +194,8 @@ def loop_bases(loop, context, attitude, estimate=None):
                      ("bias_estimate", range(k + 3, k + 6))]
         else:
             Tp, Np = np.eye(m), np.zeros((m, 0))
-            names = [("integral" if sys is loop.translational else sys.get_name(),
-                      range(k, k + m))]
+            names = [({loop.translational: "integral", loop.tracker: "attitude_integral"}
+                      .get(sys, sys.get_name()), range(k, k + m))]
         Tf = np.zeros((n, Tp.shape[1]))
         Tf[sl, :] = Tp
         Nf = np.zeros((n, Np.shape[1]))
@@ -292,6 +294,8 @@ def _predicted_poles(scenario: Scenario, J):
     D = np.asarray(kO, dtype=float) * np.eye(3)
     Jinv = np.linalg.inv(J)
     Aatt = np.block([[np.zeros((3, 3)), np.eye(3)], [-Jinv @ K, -Jinv @ D]])
+    if getattr(st, "integral", None) is not None:     # (theta, theta', zeta~)
+        Aatt = st.integral.linear_matrix(J, K, kO, st.error_gain(), hover_torque_offset(scenario))
     check_finite(Aatt, "the linearised attitude error dynamics J^-1 (K, K_Omega)", scenario,
                  ("tracker", "vehicle"))
     poles += list(np.linalg.eigvals(Aatt))
@@ -337,6 +341,8 @@ def linearizable(scenario):
         except ValueError as e:
             return (f"the controller's model of mass or gravity (controller_model) differs "
                     f"from the vehicle's and the integral cannot hold it with no offset: {e}")
+    if unheld_torque_offset(scenario) is not None:
+        return unheld_torque_offset(scenario)
     ref = getattr(scenario, "reference", None)
     if ref is not None and not isinstance(ref, Hover):
         return (f"tracks a moving reference (!{type(ref).__name__}): a tracking loop has "
@@ -393,13 +399,7 @@ def set_equilibrium(scenario: Scenario, loop, context):
     info = set_hover(loop, context, equilibrium_state(scenario, loop.plant,
                                                       loop.extraction.law),
                      _gyro_bias(scenario))
-    law = loop.translational.law
-    if getattr(loop.translational, "num_integral", 0):
-        z = np.asarray(law.equilibrium_integral(model_offset(scenario)[1]), dtype=float)
-        loop.translational.set_integral(loop.translational.GetMyContextFromRoot(context), z)
-        info["integral"] = z
-    return info
-
+    return set_integrals(scenario, loop, context, info)
 
 
 def set_hover(loop, context, state, gyro_bias):
@@ -438,10 +438,8 @@ def linearize_scenario(scenario: Scenario, equilibrium_tol=1e-8):
     out = _linearized_report(scenario.name, loop, ctx, eq,
                              lambda M, what: check_finite(M, what, scenario),
                              lambda: predicted_poles(sc, loop.plant.inertia), equilibrium_tol)
-    if out["predicted_eigenvalues"] is not None and hasattr(sc.translational, "linear_matrix"):
-        out["prediction"] = out["prediction"].replace("poles per axis (s^2 + k_d s + k_p)", (
-            "error dynamics with the integrator per axis (s^3 + a (K2 + K1/K2) s^2 + a (K1 + "
-            "K_I/K2) s + a K_I, a = rho sigma2'(z*); exact for an exact model only)"))
+    if out["predicted_eigenvalues"] is not None:
+        out["prediction"] = prediction_words(out["prediction"], sc)
     if removed:
         out["removed_for_analysis"] = removed
     if eq["estimate"] is not None:
@@ -546,8 +544,9 @@ def _linearized_report(name, loop, ctx, eq, check, predict, equilibrium_tol):
         equilibrium["bias_estimate"] = eq["bias_estimate"].tolist()
     if eq["actuator_state"] is not None:
         equilibrium["actuator_state"] = eq["actuator_state"].tolist()
-    if eq.get("integral") is not None:
-        equilibrium["integral"] = eq["integral"].tolist()
+    for key in ("integral", "attitude_integral"):
+        if eq.get(key) is not None:
+            equilibrium[key] = eq[key].tolist()
     out = {
         "scenario": name,
         "representation": plant.representation,

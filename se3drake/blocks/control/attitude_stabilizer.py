@@ -67,9 +67,11 @@ applied thrust).  A law gives the value and its time derivative along
 
 import copy
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
+from se3drake.blocks.control.attitude_integral import AttitudeIntegral
 from se3drake.core.geometry import quat_vector, vee
 
 
@@ -143,11 +145,15 @@ class ModifiedTrace:
         a: distinct positive weights a_1, a_2, a_3.
         form: ``gradient`` (default, the Lyapunov-consistent law) or ``printed``
             (the law as the transcript prints it).
+        integral: None (default: no integral action), or an
+            :class:`~se3drake.blocks.control.attitude_integral.AttitudeIntegral`: the
+            bounded integral of ``Omegat + c e`` for a constant torque (gradient form only).
     """
     KR: float = 200.0
     KOmega: float = 8.0
     a: list[float] = field(default_factory=lambda: [0.9, 1.0, 1.1])
     form: str = "gradient"
+    integral: Optional[AttitudeIntegral] = None
 
     representation = "rotation_matrix"
     #: u1 = |T_d| ((4.6)).
@@ -166,7 +172,26 @@ class ModifiedTrace:
                              f"{self.form!r}")
         self._a = a
         self._A = np.diag(a)
+        if self.integral is not None:
+            if self.form != "gradient":
+                raise ValueError("ModifiedTrace.integral needs form: gradient (the integral's "
+                                 "argument uses the gradient of the potential W)")
+            self.integral.check("ModifiedTrace", self.error_gain(), self.error_peaks())
         return self
+
+    def error_gain(self):
+        """k of tau_d = -k e - K_Omega Omega: K_R."""
+        return float(self.KR)
+
+    def error_peaks(self):
+        """ebar_j, the largest |e_j| over SO(3): a_k + a_l (the other two weights)."""
+        a = np.asarray(self.a, dtype=float)
+        return a.sum() - a
+
+    def error_vector(self, R):
+        """e = S^-1(A R - R^T A), the gradient of sum_i a_i (1 - e_i . R e_i)."""
+        A = self._A
+        return vee(A @ R - R.T @ A)
 
     #: the gains that are run-time parameters of the compiled loop
     #: (:mod:`se3drake.core.parameters`; ``form`` is structure).
@@ -223,10 +248,14 @@ class QuaternionPD:
         sign: ``wen`` (default, -K_Q nu(Q)), ``printed`` (+K_Q nu(Q), Section 5.3) or
             ``short_way`` (-K_Q sign(eta) nu(Q), sign(0) = +1: no unwinding, discontinuous
             at eta = 0; see the module docstring).
+        integral: None (default: no integral action), or an
+            :class:`~se3drake.blocks.control.attitude_integral.AttitudeIntegral`
+            (``wen`` and ``short_way`` only).
     """
     KQ: float = 160.0
     KOmega: float = 30.0
     sign: str = "wen"
+    integral: Optional[AttitudeIntegral] = None
 
     representation = "quaternion"
     #: u1 = |T_d| ((4.8)).
@@ -241,7 +270,25 @@ class QuaternionPD:
                              f"{self.sign!r}")
         self._s = 1.0 if self.sign == "printed" else -1.0
         self._short_way = self.sign == "short_way"
+        if self.integral is not None:
+            if self.sign == "printed":
+                raise ValueError("QuaternionPD.integral needs sign: wen or short_way (the "
+                                 "printed sign does not stabilise Q = I)")
+            self.integral.check("QuaternionPD", self.error_gain(), self.error_peaks())
         return self
+
+    def error_gain(self):
+        """k of tau_d = -k e - K_Omega Omega: K_Q."""
+        return float(self.KQ)
+
+    def error_peaks(self):
+        """ebar_j = 1 (|nu(Q)| <= 1)."""
+        return np.ones(3)
+
+    def error_vector(self, Q):
+        """e = nu(Q) (``short_way``: sign(eta) nu(Q)), the gradient of 2 (1 - eta)."""
+        q = quat_vector(Q)
+        return q * _sign_nonnegative(Q[0]) if self._short_way else q
 
     #: the gains that are run-time parameters of the compiled loop
     #: (:mod:`se3drake.core.parameters`; ``sign`` is structure).

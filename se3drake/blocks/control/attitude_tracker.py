@@ -54,21 +54,44 @@ def quaternion_error(Qd, Q):
     return quat_multiply(quat_conjugate(Qd), Q)
 
 
-def control(reference, attitude, Omega, J, stabilizer):
+def _errors(reference, attitude, stabilizer):
+    """(Rt, the stabilizer's native error Rt or Qt) from the reference and the attitude."""
+    Ad = reference[1]
+    if stabilizer.representation == "quaternion":
+        Qt = quaternion_error(Ad, attitude)
+        return quat_to_rotation(Qt), Qt
+    Rt = rotation_error(Ad, attitude)
+    return Rt, Rt
+
+
+def control(reference, attitude, Omega, J, stabilizer, integral=None):
     """u = (u1, tau) of (4.6)/(4.8) from the extraction's reference and the attitude state.
 
     ``reference`` is (u1, R_d or Q_d, Omega_d, dOmega_d/dt); ``attitude`` is R (3x3)
-    or Q (4) matching ``stabilizer.representation``.
+    or Q (4) matching ``stabilizer.representation``.  ``integral``: the state zeta of
+    the stabilizer's integral action
+    (:class:`~se3drake.blocks.control.attitude_integral.AttitudeIntegral`), whose torque
+    ``-sigma(zeta)`` enters beside tau_d, or None (no integral action).
     """
     if hasattr(stabilizer, "control"):   # a complete tracking law (e.g. LeeGeometric)
-        return stabilizer.control(reference, attitude, Omega, J)
+        if integral is None:
+            return stabilizer.control(reference, attitude, Omega, J)
+        return stabilizer.control(reference, attitude, Omega, J, integral=integral)
     u1, Ad, Wd, Wd1 = reference
-    if stabilizer.representation == "quaternion":
-        Qt = quaternion_error(Ad, attitude)
-        Rt = quat_to_rotation(Qt)
-        err = Qt
+    Rt, err = _errors(reference, attitude, stabilizer)
+    if integral is None:
+        tau, _ = tracking_torque(Rt, Omega, Wd, Wd1, J, lambda Wt: stabilizer.torque(err, Wt))
     else:
-        Rt = rotation_error(Ad, attitude)
-        err = Rt
-    tau, _ = tracking_torque(Rt, Omega, Wd, Wd1, J, lambda Wt: stabilizer.torque(err, Wt))
+        tau_I = stabilizer.integral.torque(integral)
+        tau, _ = tracking_torque(Rt, Omega, Wd, Wd1, J,
+                                 lambda Wt: stabilizer.torque(err, Wt) + tau_I)
     return u1, tau
+
+
+def integral_rate(reference, attitude, Omega, stabilizer, integral):
+    """dzeta/dt of the stabilizer's integral action: ``KI (Omegat + c e) - leak`` with
+    ``Omegat = Omega - Rt^T Omega_d`` and ``e`` the stabilizer's ``error_vector``
+    (:mod:`se3drake.blocks.control.attitude_integral`)."""
+    Rt, err = _errors(reference, attitude, stabilizer)
+    Wt = Omega - Rt.T @ reference[2]
+    return stabilizer.integral.rate(Wt, stabilizer.error_vector(err), integral)

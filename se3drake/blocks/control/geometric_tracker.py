@@ -30,6 +30,7 @@ from typing import Optional
 
 import numpy as np
 
+from se3drake.blocks.control.attitude_integral import AttitudeIntegral
 from se3drake.blocks.control.attitude_stabilizer import PROJECTED_THRUST
 
 
@@ -46,11 +47,16 @@ class LeeGeometric:
         KOmega: rate gain k_Omega > 0 (N m s).
         kR, kOmega: deprecated spellings of ``KR``, ``KOmega`` (Python and YAML), copied
             into them (a ValueError when both are given with different values).
+        integral: None (default: no integral action), or an
+            :class:`~se3drake.blocks.control.attitude_integral.AttitudeIntegral`: M gets
+            ``-sigma(zeta)``, ``dzeta/dt = KI (e_Omega + c e_R) - leak`` (Goodarzi, Lee and
+            Leok's integral term, with a bounded output).
     """
     KR: float = 200.0
     KOmega: float = 8.0
     kR: Optional[float] = None
     kOmega: Optional[float] = None
+    integral: Optional[AttitudeIntegral] = None
 
     representation = "rotation_matrix"
     #: f = -T_d . R e3 (Lee eq. 15).
@@ -83,15 +89,31 @@ class LeeGeometric:
         if not (self.KR > 0 and self.KOmega > 0):
             raise ValueError(f"LeeGeometric needs k_R > 0 and k_Omega > 0, got KR={self.KR}, "
                              f"KOmega={self.KOmega}")
+        if self.integral is not None:
+            self.integral.check("LeeGeometric", self.error_gain(), self.error_peaks())
         return self
+
+    def error_gain(self):
+        """k of M = -k_R e_R - k_Omega e_Omega + ...: k_R."""
+        return float(self.KR)
+
+    def error_peaks(self):
+        """ebar_j = 1 (|e_R| <= 1)."""
+        return np.ones(3)
+
+    def error_vector(self, Rt):
+        """e_R = S^-1(Rt - Rt^T) / 2 (Lee eq. 10), the gradient of tr(I - Rt) / 2."""
+        E = 0.5 * (Rt - Rt.T)
+        return np.array([E[2, 1], E[0, 2], E[1, 0]])
 
     def linear_gains(self):
         """(K, K_Omega) of J dOmegat/dt = -k_R e_R - k_Omega Omegat linearised
         (e_R = theta + O(theta^2)): K = k_R I."""
         return self.KR * np.eye(3), self.KOmega
 
-    def control(self, reference, R, Omega, J):
-        """(f, M) of Lee eqs. (15)-(16) from the reference (u1, R_d, Omega_d, dOmega_d/dt)."""
+    def control(self, reference, R, Omega, J, integral=None):
+        """(f, M) of Lee eqs. (15)-(16) from the reference (u1, R_d, Omega_d, dOmega_d/dt);
+        ``integral``: the state zeta of :attr:`integral` (M gets ``-sigma(zeta)``) or None."""
         u1, Rd, Wd, Wd1 = reference
         # T_d = -u1 R_d e3 (identity (i) of (4.4)), so f = -T_d . R e3 = u1 (R_d e3 . R e3).
         f = self.thrust_law.value(-u1 * Rd[:, 2], R[:, 2])
@@ -102,4 +124,6 @@ class LeeGeometric:
         eW = Omega - RtT_Wd
         M = (-self.KR * eR - self.KOmega * eW + np.cross(Omega, J @ Omega)
              - J @ (np.cross(Omega, RtT_Wd) - Rt.T @ Wd1))
+        if integral is not None:
+            M = M + self.integral.torque(integral)
         return f, M

@@ -58,6 +58,7 @@ from se3drake.blocks.control.attitude_stabilizer import (
     thrust_law_of,
 )
 from se3drake.blocks.control.attitude_tracker import control as tracker_control
+from se3drake.blocks.control.attitude_tracker import integral_rate as tracker_integral_rate
 from se3drake.blocks.control.euler_attitude import EulerExtraction
 from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.blocks.vehicle.vehicle_plant import check_inertia
@@ -408,6 +409,12 @@ def AttitudeTracker_(T):
         translational stage must take its jet along the same law
         (:func:`~se3drake.loops.position_loop.build_position_loop` sees to it).
 
+        A stabilizer with integral action (``stabilizer.integral``, an
+        :class:`~se3drake.blocks.control.attitude_integral.AttitudeIntegral`) gives the
+        block 3 continuous states, zeta (zero at the start), with ``dzeta/dt = KI (Omegat
+        + c e) - leak`` and the torque ``-sigma(zeta)`` beside tau_d; its linearisation
+        with this J is checked to be stable at construction.
+
         .. pydrake_system::
 
             name: AttitudeTracker
@@ -430,8 +437,17 @@ def AttitudeTracker_(T):
             ref_size = REFERENCE_SIZE[self.representation]
             self.reference_port = self.DeclareVectorInputPort("attitude_reference", ref_size)
             self.state_port = self.DeclareVectorInputPort("attitude_state", self._na + 3)
+            law = getattr(self.stabilizer, "integral", None)
+            self.num_integral = 0 if law is None else int(law.integral_states)
+            tickets = {self.all_input_ports_ticket()}
+            if self.num_integral:
+                K, KOmega = self.stabilizer.linear_gains()
+                law.check_linear(type(self.stabilizer).__name__, self.inertia, K, KOmega,
+                                 self.stabilizer.error_gain())
+                self.DeclareContinuousState(self.num_integral)
+                tickets.add(self.all_state_ticket())
             self.DeclareVectorOutputPort("control", 4, self._calc,
-                                         prerequisites_of_calc={self.all_input_ports_ticket()})
+                                         prerequisites_of_calc=tickets)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.stabilizer, other.inertia, converter=converter)
@@ -447,8 +463,12 @@ def AttitudeTracker_(T):
             set_attributes(self, own(values))
             self.stabilizer = with_law_parameters("stabilizer", self.stabilizer, values)
 
-        @symbolic_quiet(T)
-        def _calc(self, context, output):
+        def set_integral(self, context, zeta):
+            """Write the integrator state zeta (3 numbers)."""
+            context.SetContinuousState(np.asarray(zeta, dtype=float).reshape(-1))
+
+        def _inputs(self, context):
+            """(reference tuple, native attitude, Omega) at ``context``."""
             r = self.reference_port.Eval(context)
             s = self.state_port.Eval(context)
             na = self._na
@@ -461,7 +481,24 @@ def AttitudeTracker_(T):
             else:
                 ref = (r[0], r[1:5], r[5:8], r[8:11])
                 att = s[0:4]
-            u1, tau = tracker_control(ref, att, s[na:na + 3], self.inertia, self.stabilizer)
+            return ref, att, s[na:na + 3]
+
+        @symbolic_quiet(T)
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            if not self.num_integral:
+                return
+            ref, att, W = self._inputs(context)
+            zeta = context.get_continuous_state_vector().CopyToVector()
+            derivatives.get_mutable_vector().SetFromVector(
+                tracker_integral_rate(ref, att, W, self.stabilizer, zeta))
+
+        @symbolic_quiet(T)
+        def _calc(self, context, output):
+            ref, att, W = self._inputs(context)
+            zeta = (context.get_continuous_state_vector().CopyToVector()
+                    if self.num_integral else None)
+            u1, tau = tracker_control(ref, att, W, self.inertia, self.stabilizer,
+                                      integral=zeta)
             output.SetFromVector(np.concatenate([[u1], tau]))
 
     return Impl

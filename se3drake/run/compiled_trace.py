@@ -51,6 +51,8 @@ def state_labels(system, n) -> Optional[List[str]]:
                   + [f"b_hat[{i}]" for i in range(3)])
     elif kind == "PathFollowingController":
         labels = ["zeta", "zeta_dot"]
+    elif kind == "AttitudeTracker" and getattr(system, "num_integral", 0):
+        labels = list(system.stabilizer.integral.state_labels)
     elif hasattr(system, "integrated") and hasattr(getattr(system, "model", None),
                                                     "state_names"):
         labels = [str(system.model.state_names[i]) for i in system.integrated]

@@ -24,10 +24,12 @@ from pydrake.systems.analysis import Simulator
 import se3drake as s
 from se3drake.blocks.control.attitude_integral import LEAK_START, AttitudeIntegral
 from se3drake.blocks.control.attitude_tracker import control, integral_rate
+from se3drake.blocks.control.euler_attitude import euler_from_rotation
 from se3drake.blocks.environment.com_offset import CentreOfMassOffset, CentreOfMassOffsetTorque
 from se3drake.cli.app import main
 from se3drake.core.files import DIAGRAMS
-from se3drake.core.geometry import quat_multiply, rotation_to_quaternion, so3_exp
+from se3drake.core.geometry import (euler_to_rotation, quat_multiply, rotation_to_quaternion,
+                                    so3_exp)
 from se3drake.run.simulate import build, initialize_context, run
 from se3drake.scenarios.tracking import load_scenario
 from se3drake.studies.stability import linearize_scenario
@@ -63,6 +65,8 @@ STABILIZERS = {
      r"MIj < k ebar_j fails on axis j=3: MI3 = 380 N m.* = 380 N m"),
     (lambda: s.LeeGeometric(KR=1.5, integral=_integral(MI=[1.6, 1.0, 1.0])),
      r"LeeGeometric\.integral: condition MIj < k ebar_j fails on axis j=1"),
+    (lambda: s.EulerTracker(integral=_integral(MI=[0.05, 0.06, 0.05])),
+     r"EulerTracker\.integral: condition MIj < k ebar_j fails on axis j=2"),
     (lambda: s.ModifiedTrace(form="printed", integral=_integral()), r"needs form: gradient"),
     (lambda: s.QuaternionPD(sign="printed", integral=_integral()), r"needs sign: wen"),
 ])
@@ -189,6 +193,53 @@ def test_error_vector_is_the_gradient_of_the_potential(name):
         assert d == pytest.approx(W @ e, rel=1e-6, abs=1e-8)
 
 
+EULER_MI = [0.01, 0.02, 0.04]
+
+
+def _euler(**kw):
+    return s.EulerTracker(integral=AttitudeIntegral(**{"KI": 0.01, "MI": list(EULER_MI),
+                                                       "c": 0.5, **kw})).check()
+
+
+def _euler_case(rng):
+    Phi = rng.uniform(-1.2, 1.2, size=3)
+    ref = (rng.uniform(1.0, 40.0), rng.uniform(-1.2, 1.2, size=3), rng.normal(size=3),
+           rng.normal(size=3) * 3.0)
+    return ref, euler_to_rotation(Phi), rng.normal(size=3) * 3.0
+
+
+def test_euler_tracker_integral_torque_bound_and_gradient():
+    """Section 6.1's controller: the integral torque is -MI tanh(zeta/MI) for every state,
+    and e = Y^-T (Phi - Phibar) is the gradient of |Phi - Phibar|^2 / 2 along the body
+    rates (Phibar held: dPsi/dt = Omega . e)."""
+    stab, plain = _euler(), s.EulerTracker().check()
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(1000):
+        ref, R, W = _euler_case(rng)
+        zeta = np.sign(rng.normal(size=3)) * 10.0 ** rng.uniform(-4, 8, size=3)
+        d = (np.asarray(control(ref, R, W, J_FULL, stab, integral=zeta)[1], float)
+             - np.asarray(control(ref, R, W, J_FULL, plain)[1], float))
+        assert np.all(np.abs(d) <= np.asarray(EULER_MI) * (1 + 1e-12))
+        assert np.allclose(d, -np.asarray(EULER_MI) * np.tanh(zeta / EULER_MI), atol=1e-12)
+        worst = max(worst, float(np.max(np.abs(d) / EULER_MI)))
+    assert worst > 0.999999
+    h = 1e-6
+    for _ in range(50):
+        ref, R, W = _euler_case(rng)
+        ref = (ref[0], ref[1], np.zeros(3), np.zeros(3))
+        Wt, e = stab.integral_errors(ref, R, W)
+        assert np.array_equal(Wt, W)
+
+        def psi(Rx):
+            return 0.5 * float(np.sum((euler_from_rotation(Rx) - ref[1]) ** 2))
+        dpsi = (psi(R @ so3_exp(h * W)) - psi(R @ so3_exp(-h * W))) / (2 * h)
+        assert dpsi == pytest.approx(W @ e, rel=1e-6, abs=1e-8)
+        # inside the no-leak range the rule is KI (Omegat + c e)
+        dz = integral_rate(ref, R, W, stab, 0.5 * np.asarray(EULER_MI))
+        assert np.allclose(dz, 0.01 * (Wt + 0.5 * e), rtol=1e-12, atol=1e-15)
+
+
 def test_holding_limit_and_equilibrium_integral():
     law = _integral().check("t")
     assert np.allclose(law.holding_limit(), np.asarray(MI) * np.tanh(2.0))
@@ -216,12 +267,18 @@ def test_com_offset_torque_is_the_thrust_moment_about_the_mass_centre():
         load_scenario(data="com_offset: {offset: [0.0, 1.0]}\n")
 
 
-@pytest.mark.parametrize("name", ["ModifiedTrace", "QuaternionPD", "LeeGeometric"])
+@pytest.mark.parametrize("name", ["ModifiedTrace", "QuaternionPD", "LeeGeometric",
+                                  "EulerTracker"])
 def test_attitude_tracker_with_the_integral_converts(name):
-    stab = STABILIZERS[name]()
-    tk = s.AttitudeTracker(stab, J_FULL)
+    stab = _euler() if name == "EulerTracker" else STABILIZERS[name]()
+    # Table 6.1's inertia for Table 6.3's gains (with J ~ 1 kg m^2 the integral is refused)
+    tk = s.AttitudeTracker(stab, np.diag([0.0033, 0.0034, 0.00183]) if name == "EulerTracker"
+                           else J_FULL)
     assert tk.num_continuous_states() == 3
-    if stab.representation == "quaternion":
+    if name == "EulerTracker":
+        inputs = [("attitude_reference", reference(s.EulerExtraction())),
+                  ("attitude_state", RW)]
+    elif stab.representation == "quaternion":
         inputs = [("attitude_reference", reference(s.QuaternionExtraction(np.pi / 3))),
                   ("attitude_state", QW)]
     else:
@@ -334,3 +391,22 @@ def test_delay_margin_handles_the_attitude_integrator(tmp_path):
         "tangent_dimension"] + 3
     assert b.report["continuous_part"]["max_abs_state_derivative"] < 1e-12
     assert 0.3 * a.max_stable_delay_s < b.max_stable_delay_s < a.max_stable_delay_s
+
+
+def test_delay_margin_of_the_chapter_6_loop_with_the_euler_integral(tmp_path):
+    """Figure 6.3's hardware-in-the-loop run (moving mass held, h = 0.03 s, d = 0.2 s) with a
+    small integral in Section 6.1's controller: the margin is found with the integrator's
+    states, below (5.1)'s loop without it (0.243 s), still above the scenario's 0.2 s."""
+    path = DIAGRAMS / "thesis" / "fig6_3_coaxial_hil.yaml"
+    text = path.read_text()
+    old = "tracker: !EulerTracker\n  K3: 0.017\n  K4: 0.017\n"
+    assert old in text
+    mine = tmp_path / "fig6_3_euler_integral.yaml"
+    mine.write_text(text.replace(old, old + "  integral: {KI: 0.002, MI: [0.02, 0.02, 0.02], "
+                                            "c: 0.2}\n"))
+    a = s.delay_margin(path, simulate=False)
+    b = s.delay_margin(mine, simulate=False)
+    assert b.report["continuous_part"]["tangent_dimension"] == a.report["continuous_part"][
+        "tangent_dimension"] + 3
+    assert b.stable_at_scenario_delay
+    assert 0.2 < b.max_stable_delay_s < a.max_stable_delay_s

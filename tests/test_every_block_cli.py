@@ -187,6 +187,10 @@ OPTION_CASES = {
                               **COM_OFFSET})},
     ("position", "tracker", "LeeGeometric"): {
         "integral: KI": Case("!LeeGeometric {integral: {KI: 100.0}}", COM_OFFSET)},
+    ("position", "tracker", "EulerTracker"): {
+        # the base's J = 1.2416 I with Table 6.3's K3 = K4 = 0.017 needs a small c
+        "integral: KI": Case("!EulerTracker {integral: {KI: 0.002, MI: [0.02, 0.02, 0.02], "
+                             "c: 0.05}}", {"extraction": "!EulerExtraction {}", **EULER})},
 }
 
 

@@ -18,11 +18,17 @@ stabilizer         e                        Psi                         peak of 
 (5.3) ModifiedTrace  S^-1(A Rt - Rt^T A)    sum a_i (1 - e_i . Rt e_i)  A - a_j
 Wen's QuaternionPD nu(Qt) (short way: sgn)  2 (1 - eta) (2 (1 - |eta|))  1
 Lee's geometric    S^-1(Rt - Rt^T) / 2      tr(I - Rt) / 2              1
+Section 6.1 Euler  Y^-T (Phi - Phibar)      |Phi - Phibar|^2 / 2        pi (at Y = I)
 =================  =======================  ==========================  ============
 
-(``k`` is K_R, K_Q, k_R; the peak ``ebar_j`` of ``|e_j|`` over the rotations is reached at a
-quarter (half, for quaternions) turn about body axis j, so ``k ebar_j`` is the largest
-restoring torque the stabilizer has about that axis).
+(``k`` is K_R, K_Q, k_R, K3.)  The peak ``ebar_j`` of ``|e_j|`` over the rotations is
+reached at a quarter (half, for quaternions) turn about body axis j, so ``k ebar_j`` is the
+largest restoring torque the stabilizer has about that axis.  Section 6.1's Euler-angle
+controller fits the same frame with ``Omegat = Omega - Omegabar``
+(:mod:`se3drake.blocks.control.euler_attitude`: ``J dOmegat/dt = -K3 e - K4 Omegat + delta``),
+but its e depends on Phi and Phibar, not only on their difference, and is not bounded
+near theta = +-pi/2: its argument below is local about hover, and its ebar is pi, the
+value at Y = I.
 
 The law
 -------
@@ -120,8 +126,8 @@ LEAK_START = 2.0
 @dataclass
 class AttitudeIntegral:
     """The integral term of an attitude tracker (module doc); the ``integral`` key of
-    ``!ModifiedTrace``, ``!QuaternionPD`` and ``!LeeGeometric`` (None: no integral, the
-    tracker as before, bit for bit).  Defaults: sized for the thesis's vehicle
+    ``!ModifiedTrace``, ``!QuaternionPD``, ``!LeeGeometric`` and ``!EulerTracker`` (None: no
+    integral, the tracker as before, bit for bit).  Defaults: sized for the thesis's vehicle
     (Section 5.4.1's gains, J = 1.2416 I): integral pole near -0.8 1/s.
 
     Attributes:

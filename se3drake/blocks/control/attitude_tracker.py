@@ -91,7 +91,11 @@ def control(reference, attitude, Omega, J, stabilizer, integral=None):
 def integral_rate(reference, attitude, Omega, stabilizer, integral):
     """dzeta/dt of the stabilizer's integral action: ``KI (Omegat + c e) - leak`` with
     ``Omegat = Omega - Rt^T Omega_d`` and ``e`` the stabilizer's ``error_vector``
-    (:mod:`se3drake.blocks.control.attitude_integral`)."""
+    (:mod:`se3drake.blocks.control.attitude_integral`), or the errors of the law's own
+    ``integral_errors`` (the Euler tracker's)."""
+    if hasattr(stabilizer, "integral_errors"):    # a law with its own errors (Euler angles)
+        Wt, e = stabilizer.integral_errors(reference, attitude, Omega)
+        return stabilizer.integral.rate(Wt, e, integral)
     Rt, err = _errors(reference, attitude, stabilizer)
     Wt = Omega - Rt.T @ reference[2]
     return stabilizer.integral.rate(Wt, stabilizer.error_vector(err), integral)

@@ -43,9 +43,11 @@ would not cancel the gyroscopic term (read here as ``Omega x J Omega``).
 """
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
+from se3drake.blocks.control.attitude_integral import AttitudeIntegral
 from se3drake.blocks.control.attitude_stabilizer import MAGNITUDE_THRUST
 from se3drake.core import jets
 from se3drake.core._system import Guard, first_failed
@@ -170,9 +172,18 @@ class EulerTracker:
     Attributes:
         K3: gain on the angle error Phi - Phibar (N m / rad).
         K4: gain on the rate error Omega - Omegabar (N m s / rad).
+        integral: None (default: no integral action), or an
+            :class:`~se3drake.blocks.control.attitude_integral.AttitudeIntegral`: tau gets
+            ``-sigma(zeta)``, ``dzeta/dt = KI (Omegat + c e) - leak`` with ``Omegat = Omega -
+            Omegabar`` and ``e = Y^-T (Phi - Phibar)``, the gradient of ``|Phi - Phibar|^2 / 2``
+            along the body rates (V above: ``dV/dt = -K4 |Omegat|^2 + Omegat . (delta -
+            sigma)``).  ``e`` depends on Phi and Phibar, not only on their difference, so the
+            argument is local about hover; ``ebar = pi`` (``|Phi - Phibar| <= pi`` per angle,
+            ``e = Phi - Phibar`` at Y = I) sizes the leak and the condition MI < K3 pi.
     """
     K3: float = 0.017
     K4: float = 0.017
+    integral: Optional[AttitudeIntegral] = None
 
     representation = "euler"
     #: u1 = |T_d| (Section 6.1).
@@ -184,14 +195,32 @@ class EulerTracker:
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"EulerTracker.{name} must be > 0 (Lyapunov design of "
                                  f"Section 6.1), got {v!r}")
+        if self.integral is not None:
+            self.integral.check("EulerTracker", self.error_gain(), self.error_peaks())
         return self
+
+    def error_gain(self):
+        """k of the angle term K3 Y^-T (Phi - Phibar): K3."""
+        return float(self.K3)
+
+    def error_peaks(self):
+        """ebar = pi per angle (the class doc)."""
+        return np.full(3, np.pi)
+
+    def integral_errors(self, reference, R, Omega):
+        """(Omegat, e) = (Omega - Y dPhibar/dt, Y^-T wrap(Phi - Phibar)) of the integrand."""
+        u1, Pb, Pb1, Pb2 = reference
+        Phi = euler_from_rotation(R)
+        Wb = euler_rate_matrix(Phi) @ Pb1
+        return Omega - Wb, euler_rate_matrix_inverse(Phi).T @ wrap_angle(Phi - Pb)
 
     def linear_gains(self):
         """(K, K_Omega) of the linearisation J s^2 + K_Omega s + K at hover (Y = I)."""
         return self.K3 * np.eye(3), self.K4
 
-    def control(self, reference, R, Omega, J):
-        """(u1, tau) from (u1, Phibar, dPhibar, d2Phibar) and the measured (R, Omega)."""
+    def control(self, reference, R, Omega, J, integral=None):
+        """(u1, tau) from (u1, Phibar, dPhibar, d2Phibar) and the measured (R, Omega);
+        ``integral``: the state zeta of :attr:`integral` (tau gets ``-sigma(zeta)``) or None."""
         u1, Pb, Pb1, Pb2 = reference
         Phi = euler_from_rotation(R)
         Y = euler_rate_matrix(Phi)
@@ -202,4 +231,6 @@ class EulerTracker:
         e = wrap_angle(Phi - Pb)
         tau = (J @ Wb_dot + cross(Omega, J @ Omega) - self.K3 * (Yi.T @ e)
                - self.K4 * (Omega - Wb))
+        if integral is not None:
+            tau = tau + self.integral.torque(integral)
         return u1, tau

@@ -240,6 +240,53 @@ def test_euler_tracker_integral_torque_bound_and_gradient():
         assert np.allclose(dz, 0.01 * (Wt + 0.5 * e), rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("name", ["ModifiedTrace", "LeeGeometric"])
+def test_lyapunov_function_the_integral_terms_cancel(name):
+    """Along the error dynamics with a constant torque delta (no leak: |zeta| <= 2 MI),
+    ``dRt/dt = Rt S(W)``, ``J dW/dt = -W x J W - k e - K_Omega W - sigma(zeta) + delta``,
+    ``dzeta/dt = KI (W + c e)``, the function V of the module doc has
+    ``dV/dt = -K_Omega |W|^2 - c k |e|^2 - c K_Omega W.e - c (W x J W).e + c W.J de/dt``:
+    no term in sigma(zeta) - delta is left (central differences along the flow)."""
+    stab = STABILIZERS[name]().check()
+    law, k, KO = stab.integral, stab.error_gain(), float(stab.KOmega)
+    KI, c, M = 100.0, 2.0, np.asarray(MI)
+    a = np.asarray(getattr(stab, "a", [1.0, 1.0, 1.0]), float)
+    delta = np.array([0.2, -0.5, 1.1])
+    zs = law.equilibrium_integral(delta)
+
+    def psi(Rt):
+        return (float(np.sum(a * (1.0 - np.diag(Rt)))) if name == "ModifiedTrace"
+                else 0.5 * float(np.trace(np.eye(3) - Rt)))
+
+    def V(Rt, W, z):
+        e = stab.error_vector(Rt)
+        icost = np.sum(M * M * (np.log(np.cosh(z / M)) - np.log(np.cosh(zs / M)))
+                       - delta * (z - zs)) / KI
+        return k * psi(Rt) + 0.5 * W @ J_FULL @ W + c * W @ J_FULL @ e + icost
+
+    def flow(Rt, W, z):
+        e = stab.error_vector(Rt)
+        dW = np.linalg.solve(J_FULL, -np.cross(W, J_FULL @ W) - k * e - KO * W
+                             + law.torque(z) + delta)
+        return dW, law.rate(W, e, z)
+
+    rng = np.random.default_rng(21)
+    h = 1e-6
+    for _ in range(40):
+        Rt, W = so3_exp(rng.normal(size=3) * 0.8), rng.normal(size=3)
+        z = rng.uniform(-1.9, 1.9, size=3) * M
+        dW, dz = flow(Rt, W, z)
+        assert np.allclose(dz, KI * (W + c * stab.error_vector(Rt)))        # no leak here
+        Vp = V(Rt @ so3_exp(h * W), W + h * dW, z + h * dz)
+        Vm = V(Rt @ so3_exp(-h * W), W - h * dW, z - h * dz)
+        e = stab.error_vector(Rt)
+        de = (stab.error_vector(Rt @ so3_exp(h * W)) - stab.error_vector(Rt @ so3_exp(-h * W))) \
+            / (2 * h)
+        predicted = (-KO * W @ W - c * k * e @ e - c * KO * W @ e
+                     - c * np.cross(W, J_FULL @ W) @ e + c * W @ J_FULL @ de)
+        assert (Vp - Vm) / (2 * h) == pytest.approx(predicted, rel=1e-5, abs=1e-5)
+
+
 def test_holding_limit_and_equilibrium_integral():
     law = _integral().check("t")
     assert np.allclose(law.holding_limit(), np.asarray(MI) * np.tanh(2.0))

@@ -416,3 +416,24 @@ def test_report_and_cli(tmp_path):
                         "--out", str(tmp_path / "none")], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 2 and "sample_and_hold" in r.stderr
+
+
+def test_cut_loop_keeps_every_key_of_the_scenario():
+    """The delay margin's open loop is the scenario's loop (simulate.build), cut at the
+    hold: with the vehicle file's rotor drag and the controller's drag model (the
+    Crazyflie in a wind, integral action), closing the hold by a wire gives
+    ``linearize``'s spectrum; a loop rebuilt without the drag would not (the drag damps
+    the translational modes: -d/m on each horizontal velocity)."""
+    from se3drake.scenarios.tracking import load_scenario
+    from se3drake.studies.stability import linearize_scenario
+    sc = load_scenario(ROOT / "diagrams/design/crazyflie_wind_integral.yaml")
+    assert sc.drag is not None and sc.controller_model.drag is not None
+    held = copy.deepcopy(sc)
+    held.sample_and_hold = SampleAndHold(0.002, 0.0, ["tau_r1", "tau_r2", "tau_r3", "tau_r4"])
+    part = delay_margin_open_loop.open_loop(held)
+    ref = np.array([complex(*z) for z in linearize_scenario(sc)["eigenvalues"]])
+    _same_multiset(np.linalg.eigvals(part.continuous_closed_loop()), ref, 1e-6)
+    bare = copy.deepcopy(sc)
+    bare.drag, bare.controller_model.drag, bare.wind = None, None, None
+    other = np.array([complex(*z) for z in linearize_scenario(bare)["eigenvalues"]])
+    assert _match_error(ref, other) > 1e-3

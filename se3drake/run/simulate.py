@@ -40,9 +40,12 @@ def make_plant(scenario: Scenario):
                         representation=v.representation)
 
 
-def build(scenario: Scenario, log=True, builder=None):
+def build(scenario: Scenario, log=True, builder=None, cut_sample_and_hold=False):
     """The PositionLoop of a scenario (validated); with ``builder``, its blocks are
-    added to that DiagramBuilder and ``PositionLoop.diagram`` is None."""
+    added to that DiagramBuilder and ``PositionLoop.diagram`` is None; with
+    ``cut_sample_and_hold``, the loop opened at its sample-and-hold (the delay margin's
+    open loop: :func:`~se3drake.loops.position_loop.build_position_loop`).  Every
+    scenario key that shapes the loop is passed here, once, for every verb."""
     validate(scenario)
     plant = make_plant(scenario)
     extra = {}
@@ -62,7 +65,8 @@ def build(scenario: Scenario, log=True, builder=None):
     return build_position_loop(plant, scenario.translational, scenario.extraction,
                                scenario.tracker, target_position=scenario.target_position,
                                log=log, log_period=scenario.simulation.log_period,
-                               builder=builder, **extra)
+                               builder=builder, cut_sample_and_hold=cut_sample_and_hold,
+                               **extra)
 
 
 def scenario_key(scenario: Scenario, log=True) -> str:

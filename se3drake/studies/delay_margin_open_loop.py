@@ -11,9 +11,8 @@ import numpy as np
 from pydrake.systems.primitives import Linearize
 
 from se3drake.blocks.vehicle.actuator import CONTROL_NAMES, hover_control
-from se3drake.loops.position_loop import build_position_loop, hover_command
-from se3drake.run.simulate import make_plant
-from se3drake.scenarios.tracking import validate
+from se3drake.loops.position_loop import hover_command
+from se3drake.run.simulate import build
 
 # expm, zoh, zoh_expm, the simulation helpers and the writers (delay_margin_report, which
 # does not import this module) are only re-exported: they were defined here first.
@@ -82,23 +81,10 @@ def linearize_ports(diagram, context, input_port, output_port, equilibrium_tol=1
 
 
 def build_cut_loop(scenario, log=False):
-    """The scenario's loop opened at its sample-and-hold (kwargs as simulate.build)."""
-    validate(scenario)
-    extra = {}
-    if scenario.estimator is not None:
-        extra.update(estimator=scenario.estimator, sensors=scenario.sensors)
-    if getattr(scenario, "disturbance", None) is not None:
-        extra.update(disturbance=scenario.disturbance)
-    if getattr(scenario, "actuator", None) is not None:
-        extra.update(actuator=scenario.actuator)
-    if getattr(scenario, "com_offset", None) is not None:
-        extra.update(com_offset=scenario.com_offset)
-    return build_position_loop(make_plant(scenario), scenario.translational,
-                               scenario.extraction, scenario.tracker,
-                               target_position=scenario.target_position, log=log,
-                               log_period=scenario.simulation.log_period,
-                               sample_and_hold=scenario.sample_and_hold,
-                               cut_sample_and_hold=True, **extra)
+    """The scenario's loop opened at its sample-and-hold: :func:`se3drake.run.simulate.build`'s
+    loop (every key of the scenario: the drag, the controller's model, a centre-of-mass
+    offset, ...), cut there."""
+    return build(scenario, log=log, cut_sample_and_hold=True)
 
 
 def _channel_names(scenario):

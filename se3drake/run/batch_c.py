@@ -124,6 +124,16 @@ static double se3_step_target(double t, double te, double boundary, double max_s
 """
 
 _RUNNER = r"""
+/* Hooks of an augmented run (forward sensitivities, :mod:`se3drake.run.sensitivity_c`
+   defines them before this runner; empty here): the projection's derivative after the
+   per-step projection, the stage states 1 and 2 of the step being tried, and the step
+   accepted (from t0, x0 with the size h). */
+#ifndef SE3_AUG_STEP
+#define SE3_AUG_PROJECT(xx)
+#define SE3_AUG_SAVE(stage, xx)
+#define SE3_AUG_STEP(tt0, hh, xx0)
+#endif
+
 static double se3_wall(void) {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -226,6 +236,7 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
       if ((long)st[5] >= log_cap) { code = 10; goto done; }
       /* the per-step unrestricted update: the manifold projections */
       project(x);
+      SE3_AUG_PROJECT(x);
       /* IntegrateNoFurtherThanTime(publish, update = inf, boundary) */
       const double publish = period > 0.0 ? se3_next_sample(0.0, period, t) : INFINITY;
       int timed;
@@ -255,6 +266,7 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
           v += k0[i] * ha;
           x[i] = x0[i] + v;
         }
+        SE3_AUG_SAVE(1, x);
         rc = se3_eval(0, t0 + h / 2, x, n, z, ka, g);
         if (rc) SE3_FAIL(0, rc, t0 + h / 2, x);
         const double t1 = t0 + h;
@@ -265,6 +277,7 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
           v += ka[i] * h2;
           x[i] = x0[i] + v;
         }
+        SE3_AUG_SAVE(2, x);
         rc = se3_eval(0, t1, x, n, z, kb, g);
         if (rc) SE3_FAIL(0, rc, t1, x);
         const double h6 = h / 6.0, h46 = 4 * h6;
@@ -335,6 +348,7 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
           memcpy(x, x0, sizeof(double) * (size_t)n);
         }
       } while (!succeeded);
+      SE3_AUG_STEP(t0, attempt, x0);
       const int full_step = (attempt == h_max);
       if (full_step || t >= target) t = target;
       else timed = 0;
@@ -390,12 +404,15 @@ done:
 """
 
 
-def runner_source(function_names: Sequence[str], sizes: Sequence[int], n: int) -> str:
+def runner_source(function_names: Sequence[str], sizes: Sequence[int], n: int,
+                  augment: str = "") -> str:
     """The runner's C for a library whose functions are ``function_names`` (the first
-    is ``derivatives``) with ``sizes`` outputs each, on ``n`` continuous states."""
+    is ``derivatives``) with ``sizes`` outputs each, on ``n`` continuous states;
+    ``augment``: C defining the runner's hooks (``SE3_AUG_*``, an augmented run), put
+    before it."""
     return (_HEADER
             + f"#define SE3_NUM_STATES {int(n)}\n"
             + f"static se3_fn_t const se3_functions[] = {{{', '.join(function_names)}}};\n"
             + "static const int se3_function_sizes[] = {"
             + ", ".join(str(int(s)) for s in sizes) + "};\n"
-            + STEP_LIMITS_C + _RUNNER)
+            + STEP_LIMITS_C + augment + _RUNNER)

@@ -157,6 +157,20 @@ class Program:
         self._var[variable.get_id()] = n
         return n
 
+    @classmethod
+    def from_nodes(cls, nodes, num_inputs, num_parameters):
+        """The program of a node table (:attr:`nodes`, e.g. as a plan keeps it in JSON:
+        lists for tuples), to add operations to (:meth:`operation`) and emit again."""
+        prog = cls()
+        for node in nodes:
+            prog._node(tuple(node))
+        prog.num_inputs, prog.num_parameters = int(num_inputs), int(num_parameters)
+        return prog
+
+    def operation(self, op, *args):
+        """Node id of ``(op, *args)`` (arguments: node ids), hash-consed."""
+        return self._node((op,) + tuple(int(a) for a in args))
+
     def bind(self, variable, node):
         """Let ``variable`` stand for an existing node."""
         self._var[variable.get_id()] = node
@@ -340,6 +354,24 @@ def _expr(node, name, nodes, lang):
     if op in syn["ops"]:
         return syn["compare"].format(a=a[0], b=a[1], op=syn["ops"][op])
     return f"{op}({a[0]})"
+
+
+def c_operand(program, i) -> str:
+    """How the C of :func:`emit_c` names node ``i``: ``z[k]``, a constant or ``tK``."""
+    node = program.nodes[i]
+    if node[0] == "in":
+        return f"z[{node[1]}]"
+    if node[0] == "par":
+        return f"z[{program.num_inputs + node[1]}]"
+    if node[0] == "const":
+        return _c_const(node[1])
+    return f"t{i}"
+
+
+def c_assignment(program, i) -> str:
+    """The C line of :func:`emit_c` computing operation ``i`` (``const double tI = ...;``)."""
+    return _LINES["c"]["assign"].format(
+        i=i, e=_expr(program.nodes[i], lambda j: c_operand(program, j), program.nodes, "c"))
 
 
 def _plan(program, outputs, guards):

@@ -346,6 +346,12 @@ def _trace(diagram, expose, progress, layout):
         "guard_reports": reports,
         "projections": projections,
         "operations": prog.num_operations(),
+        # the program itself (node table, each function's output nodes): forward
+        # sensitivities are generated from it (:mod:`se3drake.run.sensitivity_c`)
+        "program": {"nodes": [list(node) for node in prog.nodes],
+                    "functions": [[name, [int(o) for o in roots],
+                                   [[int(g), float(m)] for g, m in gds]]
+                                  for name, roots, gds in spec]},
         "trace_s": time.perf_counter() - t0,
     }
     return plan, c_source, py_source

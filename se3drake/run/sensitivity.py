@@ -1,0 +1,328 @@
+"""Exact gradients of a run's cost with respect to a compiled loop's run-time parameters:
+forward sensitivities integrated beside the state by the compiled integrator.
+
+The closed loop is ``dx/dt = f(t, x, theta)`` (the compiled loop's derivatives, theta its
+parameter slots, :mod:`se3drake.run.compiled_params`) and the cost
+
+    J(theta) = sum_terms w_k integral_0^T t^(p_k) |y_k(t) - r_k|^2 dt
+
+with y_k entries of the state or of an exposed output ``y(t, x, theta)`` (a
+:class:`CostTerm` each).  With S = dx/dtheta (n x P, S(0) = 0: the initial state does
+not depend on the gains),
+
+    dS/dt = f_x S + f_theta,
+    dJ/dtheta = sum_terms 2 w_k integral_0^T t^(p_k) (y_k - r_k)^T (y_x S + y_theta) dt,
+
+both integrated beside x: :mod:`se3drake.run.sensitivity_c` generates the tangents from
+the *same* program as the compiled derivatives (forward mode, one vectorised tangent per
+operation) and the augmented step, which the runner of :mod:`se3drake.run.batch_c`
+takes after each accepted step.  Drake's ``runge_kutta3`` error control sees x only, so
+the steps (and the state, bit for bit) are the nominal run's: the gradient is the exact
+derivative of the discrete run for those steps (the step sizes held fixed), which agrees
+with the derivative of the continuous-time cost to the integrator's accuracy (the tests:
+central differences and Drake's ``AutoDiffXd`` simulation, 1e-6 relative).
+
+Parameters are named ``block.name`` (a parameter with one slot) or ``block.name[i]`` (its
+flat entry i), as :meth:`~se3drake.run.compiled.CompiledLoop.parameters` names them.  The
+derivative is with respect to the *slot* the entry reads: entries of a parameter that
+were equal when the loop was traced share one slot (the layout's ``groups``: the thesis's
+``M1 = (2, 2, 2)`` is one number of the code), so ``law.M1[0]`` and ``law.M1[2]`` both give
+dJ/d(that slot), the derivative for all three entries moved together.  Derived slots
+(``translational.law.K1_over_K2``, ``plant.inertia_inv``) are slots of their own: a gain
+that also enters a derived slot is chained by the caller (:func:`slot_index`,
+:func:`slot_names`).  Entries held as constants of the code (0, 1, not finite) have no
+slot: naming one is an error (build the loop with another value).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import cffi
+import numpy as np
+
+from se3drake.run import codegen
+from se3drake.run.batch import COMPLETED, FAILED, CompiledIntegrator, Outcome, unsupported
+from se3drake.run.batch_c import RUNNER_DECL, runner_source
+from se3drake.run.compiled_build import build_library
+from se3drake.run.sensitivity_c import AUGMENT_FAILED, augment_source
+
+#: the AdvanceTo boundaries of a run, as the compiled stepper's (the same steps).
+CHUNKS = 100
+
+
+@dataclass(frozen=True)
+class CostTerm:
+    """J += weight * integral_0^T t**time_power * |y(t) - reference|^2 dt
+
+    ``source``: ``"state"`` (entries of the compiled loop's continuous state) or
+    ``"block.port"`` (an output the loop exposes, e.g. ``"tracker.control"``);
+    ``indices``: entries of that vector (empty: all); ``reference``: a constant of the
+    same length (empty: zeros); ``time_power`` 0 or 1 (1: time-weighted, a smooth
+    settling-time term)."""
+    source: str
+    indices: Tuple[int, ...] = ()
+    reference: Tuple[float, ...] = ()
+    weight: float = 1.0
+    time_power: int = 0
+
+
+@dataclass
+class SensitivityResult:
+    """A run with its cost and gradient.
+
+    Attributes:
+        cost: J.
+        gradient: dJ/dtheta, one entry per parameter named (in that order).
+        final_state: x(T) (the compiled loop's order).
+        outcome: the run's :class:`~se3drake.run.batch.Outcome` (``code``, ``t``,
+            ``error``, ``steps``, ...); a run that stopped early has ``code`` !=
+            :data:`~se3drake.run.batch.COMPLETED` and the cost so far.
+        steps: integrator steps taken.
+        sensitivity: S(T) = dx(T)/dtheta (n x named parameters).
+    """
+    cost: float
+    gradient: np.ndarray
+    final_state: np.ndarray
+    outcome: Any
+    steps: int
+    sensitivity: Optional[np.ndarray] = field(default=None)
+
+
+_NAME = re.compile(r"^(?P<base>.+?)(\[(?P<index>\d+)\])?$")
+
+
+def slot_names(plan) -> List[str]:
+    """The name of each parameter slot of a plan: ``block.name`` for a parameter with
+    one slot, else ``block.name[i]`` (i: the first flat entry of the slot's group)."""
+    out = [""] * int(plan.get("num_parameters", 0))
+    for p in plan.get("parameters", ()):
+        base = f"{plan['system_names'][p['block']]}.{p['name']}"
+        one = len(p["groups"]) == 1 and int(np.prod(p["shape"], dtype=int)) == 1
+        for g, group in enumerate(p["groups"]):
+            out[p["offset"] + g] = base if one else f"{base}[{group[0]}]"
+    return out
+
+
+def slot_index(plan, name: str) -> int:
+    """The slot a parameter name reads (module doc).
+
+    Raises:
+        ValueError: no such parameter, an index out of range, an entry the code holds
+            as a constant, or ``block.name`` of a parameter with several slots.
+    """
+    rows = {f"{plan['system_names'][p['block']]}.{p['name']}": p
+            for p in plan.get("parameters", ())}
+    m = _NAME.match(name)
+    base, index = (m.group("base"), m.group("index")) if m else (name, None)
+    p = rows.get(base) if base in rows else rows.get(name)
+    if p is None:
+        raise ValueError(f"sensitivities: no parameter {name!r} in the compiled loop (its "
+                         f"parameters are {', '.join(rows) or 'none'})")
+    size = int(np.prod(p["shape"], dtype=int))
+    if index is None:
+        if len(p["groups"]) != 1:
+            what = "no slot (its entries are constants of the code)" if not p["groups"] \
+                else f"{len(p['groups'])} slots"
+            raise ValueError(f"sensitivities: {name} has {what}; name one entry, "
+                             f"{name}[i] with i < {size}")
+        return p["offset"]
+    i = int(index)
+    if i >= size:
+        raise ValueError(f"sensitivities: {name}: index {i} out of range (size {size})")
+    for g, group in enumerate(p["groups"]):
+        if i in group:
+            return p["offset"] + g
+    raise ValueError(f"sensitivities: {name} = {float.fromhex(p['constants'][str(i)])!r} is "
+                     "a constant of the generated code (0, 1 or not finite are structure): "
+                     "build the loop with another value to differentiate with respect to it")
+
+
+def _term_nodes(prog, plan, term: CostTerm) -> Tuple[List[int], str]:
+    """The program nodes of a cost term's vector y, and its label for messages."""
+    if not isinstance(term, CostTerm):
+        raise TypeError(f"sensitivities: a cost term must be a CostTerm, got {term!r}")
+    n = int(plan["num_states"])
+    if term.source == "state":
+        nodes = [prog._intern[("in", 1 + i)] for i in range(n)]
+    else:
+        out = next((o for o in plan["outputs"] if o["name"] == term.source), None)
+        if out is None:
+            names = ", ".join(["state"] + [o["name"] for o in plan["outputs"]])
+            raise ValueError(f"sensitivities: cost term source {term.source!r} is not the "
+                             f"state or an output of the compiled loop ({names}; build the "
+                             "loop with the output exposed)")
+        roots = {f[0]: f[1] for f in plan["program"]["functions"]}
+        nodes = list(roots[out["function"]])
+    idx = list(term.indices) if term.indices else list(range(len(nodes)))
+    bad = [i for i in idx if not 0 <= int(i) < len(nodes)]
+    if bad:
+        raise ValueError(f"sensitivities: cost term {term.source!r}: indices {bad} out of "
+                         f"range (size {len(nodes)})")
+    ref = list(term.reference) if term.reference else [0.0] * len(idx)
+    if len(ref) != len(idx) or not all(math.isfinite(float(r)) for r in ref):
+        raise ValueError(f"sensitivities: cost term {term.source!r}: the reference must be "
+                         f"{len(idx)} finite numbers, got {list(term.reference)}")
+    if term.time_power not in (0, 1):
+        raise ValueError(f"sensitivities: cost term {term.source!r}: time_power must be 0 or "
+                         f"1, got {term.time_power!r}")
+    if not math.isfinite(float(term.weight)):
+        raise ValueError(f"sensitivities: cost term {term.source!r}: the weight must be "
+                         f"finite, got {term.weight!r}")
+    return [nodes[int(i)] for i in idx], ref
+
+
+def cost_node(prog, plan, cost: Sequence[CostTerm]) -> int:
+    """Add the cost's integrand L(t, x, theta) = sum w t^p |y - r|^2 to ``prog`` as
+    operations; its node id."""
+    terms = []
+    for term in cost:
+        nodes, ref = _term_nodes(prog, plan, term)
+        squares = []
+        for node, r in zip(nodes, ref):
+            d = node if float(r) == 0.0 else prog.operation("add", prog.constant(-float(r)),
+                                                            node)
+            squares.append(prog.operation("mul", d, d))
+        s = squares[0] if len(squares) == 1 else prog.operation("add", *squares)
+        factors = [prog.constant(float(term.weight))]
+        if term.time_power == 1:
+            factors.append(prog._intern[("in", 0)])
+        terms.append(prog.operation("mul", *factors, s))
+    if not terms:
+        return prog.constant(0.0)
+    return terms[0] if len(terms) == 1 else prog.operation("add", *terms)
+
+
+class SensitivityIntegrator:
+    """Runs of a compiled loop with the cost and its gradient (module doc).
+
+    Args:
+        loop: a :class:`~se3drake.run.compiled.CompiledLoop` the compiled integrator runs
+            (:func:`~se3drake.run.batch.unsupported` is None), built with the outputs the
+            cost reads exposed.
+        simulation: the scenario's run settings (runge_kutta3, accuracy, max step, log
+            period: the publishes are step limits, so they are kept).
+        parameters: the names differentiated with respect to (module doc).
+        cost: the :class:`CostTerm` s.
+    Raises:
+        ValueError: a loop the compiled integrator does not run, an unknown parameter or
+            cost source, a loop traced before its program was kept (trace it again).
+    """
+
+    def __init__(self, loop, simulation, parameters: Sequence[str], cost: Sequence[CostTerm]):
+        why = unsupported(loop, simulation)
+        if why is not None:
+            raise ValueError(f"sensitivities: the compiled integrator cannot run this loop "
+                             f"({why})")
+        plan = loop.plan
+        if "program" not in plan:
+            raise ValueError("sensitivities: the compiled loop's plan has no program (a trace "
+                             "of an older version: delete the cache folder)")
+        self.loop, self.plan = loop, plan
+        self.parameters = list(parameters)
+        self.cost = list(cost)
+        named = [slot_index(plan, name) for name in self.parameters]
+        self.slots = sorted(set(named))
+        self._column = [self.slots.index(k) for k in named]
+        n = self.n = int(plan["num_states"])
+        prog = codegen.Program.from_nodes(plan["program"]["nodes"], plan["num_inputs"],
+                                          plan["num_parameters"])
+        spec = [(name, roots, [tuple(g) for g in gds])
+                for name, roots, gds in plan["program"]["functions"]]
+        L = cost_node(prog, plan, self.cost)
+        fns = loop.system.functions
+        names = [f[0] for f in spec]
+        sizes = [len(f[1]) for f in spec]
+        offset = 5 * n + max(sizes + [1])
+        aug, extra = augment_source(prog, spec[0][1], L, n, self.slots, plan["projections"],
+                                    offset)
+        source = (codegen.emit_c(prog, spec) + codegen.emit_c_projections(plan["projections"])
+                  + runner_source(names, sizes, n, augment=aug))
+        lib = build_library(source)
+        if lib is None:
+            raise ValueError("sensitivities: no C compiler (set CC): the sensitivities run "
+                             "in the compiled integrator only")
+        ffi = cffi.FFI()
+        ffi.cdef(RUNNER_DECL + "int se3_sens_rhs(const double*, const double*, double*, "
+                 "double*, double*);\n")
+        self._dl = ffi.dlopen(str(lib))
+        self.library = lib
+        self._integrator = ci = CompiledIntegrator(loop, simulation, {})
+        ci._work = np.zeros(offset + extra)
+        ci._z = fns.z.copy()
+        ci._ptr["work"] = fns._cast.cast("double*", ci._work.ctypes.data)
+        ci._ptr["z"] = fns._cast.cast("double*", ci._z.ctypes.data)
+        ci._run = self._dl.se3_run
+        self._keep = (ffi, fns._cast)
+        self._aug = slice(offset, offset + n * len(self.slots) + len(self.slots) + 1)
+        self._ffi = ffi
+
+    def run(self, x0: np.ndarray, duration: float,
+            parameter_vector: Optional[np.ndarray] = None) -> SensitivityResult:
+        """Integrate from t = 0, ``x0`` to ``duration`` (the compiled stepper's
+        :data:`CHUNKS` boundaries) with the slots ``parameter_vector`` (default: the
+        loop's now); the cost, its gradient, the final state and the outcome."""
+        ci, plan = self._integrator, self.plan
+        first = int(plan["num_inputs"])
+        theta = (self.loop.system.parameter_vector() if parameter_vector is None
+                 else np.asarray(parameter_vector, dtype=float))
+        if theta.shape != (int(plan["num_parameters"]),):
+            raise ValueError(f"sensitivities: the parameter vector has shape {theta.shape}, "
+                             f"the loop {plan['num_parameters']} slots")
+        ci._z[first:] = theta
+        ci._work[self._aug] = 0.0
+        T = float(duration)
+        code = ci.start(np.asarray(x0, dtype=float), [T * k / CHUNKS for k in
+                                                       range(1, CHUNKS + 1)])
+        outcome = self._outcome(code, theta)
+        P, n = len(self.slots), self.n
+        a = ci._work[self._aug]
+        S, dJ, J = a[:n * P].reshape(n, P), a[n * P:n * P + P], float(a[-1])
+        return SensitivityResult(cost=J, gradient=dJ[self._column].copy(),
+                                 final_state=outcome.x, outcome=outcome, steps=outcome.steps,
+                                 sensitivity=S[:, self._column].copy())
+
+    def _outcome(self, code, theta) -> Outcome:
+        ci = self._integrator
+        if code == FAILED and int(ci._st[10]) == AUGMENT_FAILED:
+            out = Outcome(code=FAILED, t=float(ci._st[0]), x=ci._x.copy(),
+                          steps=int(ci._st[2]))
+            out.error = FloatingPointError(
+                f"sensitivities: the tangent of the derivatives or of the cost is not finite "
+                f"in the step from t = {out.t:.6g} s")
+            return out
+        if code == FAILED:      # the failure's message evaluates with the run's values
+            fns = ci.fns
+            kept = fns.z.copy()
+            fns.z[int(self.plan["num_inputs"]):] = theta
+            try:
+                return ci._outcome(code)
+            finally:
+                fns.z[:] = kept
+        return ci._outcome(code)
+
+    def tangent(self, t: float, x: np.ndarray, S: np.ndarray,
+                parameter_vector: Optional[np.ndarray] = None):
+        """One evaluation of the generated tangent function (a check of its rules):
+        ``(f, L, dS/dt, dL/dtheta)`` at ``t``, ``x`` and the sensitivities ``S`` (n x P, P
+        the distinct slots, :attr:`slots`)."""
+        plan, ci = self.plan, self._integrator
+        P, n = len(self.slots), self.n
+        z = ci._z.copy()
+        z[0], z[1:1 + n] = t, x
+        if parameter_vector is not None:
+            z[int(plan["num_inputs"]):] = parameter_vector
+        Sa = np.ascontiguousarray(np.asarray(S, dtype=float).reshape(n * P) if P else [0.0])
+        y, dy = np.zeros(n + 1), np.zeros(max(1, (n + 1) * P))
+        w = np.zeros(ci._work.size)
+        c = self._ffi.cast
+        rc = self._dl.se3_sens_rhs(c("double*", z.ctypes.data), c("double*", Sa.ctypes.data),
+                                   c("double*", y.ctypes.data), c("double*", dy.ctypes.data),
+                                   c("double*", w.ctypes.data))
+        if rc:
+            raise FloatingPointError("sensitivities: the tangent is not finite")
+        d = dy[:(n + 1) * P].reshape(n + 1, P)
+        return y[:n], float(y[n]), d[:n], d[n]

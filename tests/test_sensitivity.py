@@ -36,7 +36,7 @@ from se3drake.run.compiled_build import build_library
 from se3drake.run.sensitivity_c import emit_tangent_function
 from se3drake.run.compiled_run import CompiledStepper
 from se3drake.run.sensitivity import (CostTerm, SensitivityIntegrator, slot_index,
-                                      slot_names)
+                                      slot_jacobian, slot_names)
 from se3drake.run.simulate import LoopRunner, build, initialize_context
 from se3drake.scenarios.library import resolve
 from se3drake.scenarios.tracking import load_scenario
@@ -276,7 +276,7 @@ def _program_of_every_operation():
 
 def test_every_operation_has_its_derivative_as_tangent():
     prog, outs = _program_of_every_operation()
-    dl, ffi, wsize = _tangent_library(prog, outs, 3, [0])
+    dl, ffi = _tangent_library(prog, outs, 3, [0])
     ptr = lambda a: ffi.cast("double*", a.ctypes.data)  # noqa: E731
 
     def values(z):
@@ -288,8 +288,8 @@ def test_every_operation_has_its_derivative_as_tangent():
     for _ in range(5):
         z = np.concatenate([[rng.uniform(0, 2)], rng.uniform(-1.5, 1.5, 3), [rng.uniform(0.5, 2)]])
         S = rng.normal(size=3)                  # the state's tangent (one direction)
-        y, dy, w = np.zeros(len(outs)), np.zeros(len(outs)), np.zeros(wsize)
-        assert dl.se3_sens_rhs(ptr(z), ptr(S), ptr(y), ptr(dy), ptr(w)) == 0
+        y, dy = np.zeros(len(outs)), np.zeros(len(outs))
+        assert dl.se3_sens_rhs(ptr(z), ptr(S), ptr(y), ptr(dy)) == 0
         assert np.array_equal(y, values(z))       # the same values as the program's C
         seed = np.concatenate([[0.0], S, [1.0]])
         h = 1e-6
@@ -298,13 +298,13 @@ def test_every_operation_has_its_derivative_as_tangent():
 
 
 def _tangent_library(prog, outs, n, slots):
-    """(dl, ffi, work size) of the tangent C of ``outs`` and its values as ``f``."""
-    tangent, wsize = emit_tangent_function(prog, outs, n, slots)
+    """(dl, ffi) of the tangent C of ``outs`` and its values as ``f``."""
+    tangent = emit_tangent_function(prog, outs, n, slots)
     lib = build_library(codegen.emit_c(prog, [("f", outs, [])]) + "\n" + tangent)
     ffi = cffi.FFI()
     ffi.cdef("int f(const double*, double*, double*);"
-             "int se3_sens_rhs(const double*, const double*, double*, double*, double*);")
-    return ffi.dlopen(str(lib)), ffi, wsize
+             "int se3_sens_rhs(const double*, const double*, double*, double*);")
+    return ffi.dlopen(str(lib)), ffi
 
 
 def test_a_kink_takes_the_derivative_of_the_branch_taken():
@@ -315,11 +315,31 @@ def test_a_kink_takes_the_derivative_of_the_branch_taken():
     prog.add_parameter(p)
     outs = [prog.add(e) for e in (sym.min(x0, x1), sym.max(x0, x1), sym.abs(x0 - x1),
                                   sym.min(x1, x0))]
-    dl, ffi, wsize = _tangent_library(prog, outs, 2, [0])
+    dl, ffi = _tangent_library(prog, outs, 2, [0])
     ptr = lambda a: ffi.cast("double*", a.ctypes.data)  # noqa: E731
     z = np.array([0.0, 0.7, 0.7, 1.0])
     for S, expect in (([1.0, 0.0], [1.0, 1.0, 1.0, 0.0]), ([0.0, 1.0], [0.0, 0.0, -1.0, 1.0])):
         S = np.array(S)
-        y, dy, w = np.zeros(4), np.zeros(4), np.zeros(wsize)
-        assert dl.se3_sens_rhs(ptr(z), ptr(S), ptr(y), ptr(dy), ptr(w)) == 0
+        y, dy = np.zeros(4), np.zeros(4)
+        assert dl.se3_sens_rhs(ptr(z), ptr(S), ptr(y), ptr(dy)) == 0
         assert dy.tolist() == expect
+
+
+def test_the_slot_jacobian_chains_a_gain_into_its_derived_slot():
+    """A gain that also sets a derived slot: the Jacobian is 1 on its own slot and the
+    derived one's derivative on the other (here a stand-in map, KOmega = KR^2)."""
+    sc, runner, x0, si = _setup("thesis/fig5_2_rotation_upside_down")
+    plan, base = runner.loop.plan, runner.loop.system.parameter_vector()
+    k = slot_index(plan, "tracker.stabilizer.KR")
+
+    def vector_of(g):
+        v = base.copy()
+        v[k] = g[0]
+        v[k + 1] = g[0] ** 2          # a stand-in derived slot: KOmega = KR^2
+        return v
+
+    J = slot_jacobian(vector_of, [200.0])
+    assert J.shape == (len(base), 1)
+    assert J[k, 0] == pytest.approx(1.0, rel=1e-9)
+    assert J[k + 1, 0] == pytest.approx(400.0, rel=1e-9)
+    assert np.count_nonzero(J) == 2

@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import cffi
 import numpy as np
@@ -141,6 +141,27 @@ def slot_index(plan, name: str) -> int:
                      "build the loop with another value to differentiate with respect to it")
 
 
+def slot_jacobian(vector_of: Callable[[np.ndarray], np.ndarray], gains,
+                  step: float = 1e-6) -> np.ndarray:
+    """d theta / d gains (slots x gains) of a map ``vector_of(gains) -> parameter vector``
+    (the caller's: the gains set in a law or a scenario and the loop's slots read back,
+    e.g. with :func:`~se3drake.run.compiled_params.set_named`), by central differences
+    with the step ``step`` (1 + |gain|): a slot that copies a gain to round-off (~1e-10
+    relative for the default step), a derived one (``K1_over_K2``, ``inertia_inv``) to
+    ~step^2 more.  The gradient
+    with respect to the gains is then ``dJ/dtheta @ slot_jacobian(...)`` over the slots."""
+    g = np.asarray(gains, dtype=float).reshape(-1)
+    columns = []
+    for i in range(g.size):
+        h = step * (1.0 + abs(g[i]))
+        up, down = g.copy(), g.copy()
+        up[i] += h
+        down[i] -= h
+        columns.append((np.asarray(vector_of(up), dtype=float)
+                        - np.asarray(vector_of(down), dtype=float)) / (2 * h))
+    return np.stack(columns, axis=1) if columns else np.zeros((0, 0))
+
+
 def _term_nodes(prog, plan, term: CostTerm) -> Tuple[List[int], str]:
     """The program nodes of a cost term's vector y, and its label for messages."""
     if not isinstance(term, CostTerm):
@@ -207,12 +228,15 @@ class SensitivityIntegrator:
             period: the publishes are step limits, so they are kept).
         parameters: the names differentiated with respect to (module doc).
         cost: the :class:`CostTerm` s.
+        project_sensitivities: map S by the derivative of the per-step projection
+            (the default; False leaves S alone, for measuring what it changes).
     Raises:
         ValueError: a loop the compiled integrator does not run, an unknown parameter or
             cost source, a loop traced before its program was kept (trace it again).
     """
 
-    def __init__(self, loop, simulation, parameters: Sequence[str], cost: Sequence[CostTerm]):
+    def __init__(self, loop, simulation, parameters: Sequence[str], cost: Sequence[CostTerm],
+                 *, project_sensitivities: bool = True):
         why = unsupported(loop, simulation)
         if why is not None:
             raise ValueError(f"sensitivities: the compiled integrator cannot run this loop "
@@ -237,7 +261,8 @@ class SensitivityIntegrator:
         names = [f[0] for f in spec]
         sizes = [len(f[1]) for f in spec]
         offset = 5 * n + max(sizes + [1])
-        aug, extra = augment_source(prog, spec[0][1], L, n, self.slots, plan["projections"],
+        aug, extra = augment_source(prog, spec[0][1], L, n, self.slots,
+                                    plan["projections"] if project_sensitivities else [],
                                     offset)
         source = (codegen.emit_c(prog, spec) + codegen.emit_c_projections(plan["projections"])
                   + runner_source(names, sizes, n, augment=aug))
@@ -247,7 +272,7 @@ class SensitivityIntegrator:
                              "in the compiled integrator only")
         ffi = cffi.FFI()
         ffi.cdef(RUNNER_DECL + "int se3_sens_rhs(const double*, const double*, double*, "
-                 "double*, double*);\n")
+                 "double*);\n")
         self._dl = ffi.dlopen(str(lib))
         self.library = lib
         self._integrator = ci = CompiledIntegrator(loop, simulation, {})
@@ -317,11 +342,9 @@ class SensitivityIntegrator:
             z[int(plan["num_inputs"]):] = parameter_vector
         Sa = np.ascontiguousarray(np.asarray(S, dtype=float).reshape(n * P) if P else [0.0])
         y, dy = np.zeros(n + 1), np.zeros(max(1, (n + 1) * P))
-        w = np.zeros(ci._work.size)
         c = self._ffi.cast
         rc = self._dl.se3_sens_rhs(c("double*", z.ctypes.data), c("double*", Sa.ctypes.data),
-                                   c("double*", y.ctypes.data), c("double*", dy.ctypes.data),
-                                   c("double*", w.ctypes.data))
+                                   c("double*", y.ctypes.data), c("double*", dy.ctypes.data))
         if rc:
             raise FloatingPointError("sensitivities: the tangent is not finite")
         d = dy[:(n + 1) * P].reshape(n + 1, P)

@@ -113,11 +113,15 @@ class Tangents:
             return f"(S + {(node[1] - 1) * self.P})"
         if node[0] == "par":
             return f"(se3_eye + {self.direction[node[1]] * self.P})"
-        return f"(w + {self.slot[i] * self.P})"
+        return f"d{i}"
 
 
 def _tangent_lines(tg: Tangents, i) -> List[str]:
-    """The C computing the tangent of active operation node ``i`` into ``w``."""
+    """The C computing the tangent of active operation node ``i`` (a local array)."""
+    return [f"  double d{i}[SE3_P];"] + _tangent_body(tg, i)
+
+
+def _tangent_body(tg: Tangents, i) -> List[str]:
     prog = tg.program
     node = prog.nodes[i]
     op, args = node[0], node[1:]
@@ -188,19 +192,18 @@ def _tangent_lines(tg: Tangents, i) -> List[str]:
 
 
 def emit_tangent_function(program, outputs: Sequence[int], num_states: int,
-                          slots: Sequence[int], fname: str = "se3_sens_rhs") -> Tuple[str, int]:
-    """C of ``int fname(const double* z, const double* S, double* y, double* dy,
-    double* w)``: the values of ``outputs`` into ``y`` and their tangents into ``dy``
-    (row k: ``dy[k P .. k P + P)``) for the state tangents ``S`` (n x P, row-major) and
-    the unit tangents of ``slots``; ``w``: work for the tangents (the second result: its
-    size in doubles).  Returns 0, or -1 when a value or a tangent is not finite."""
+                          slots: Sequence[int], fname: str = "se3_sens_rhs") -> str:
+    """C of ``int fname(const double* z, const double* S, double* y, double* dy)``: the
+    values of ``outputs`` into ``y`` and their tangents into ``dy`` (row k: ``dy[k P ..
+    k P + P)``) for the state tangents ``S`` (n x P, row-major) and the unit tangents of
+    ``slots`` (each operation's tangent a local array of P).  Returns 0, or -1 when a
+    value or a tangent is not finite."""
     tg = Tangents(program, num_states, slots)
     P = tg.P
     lines = [f"static const double se3_eye[{max(1, P * P)}] = {{"
              + ", ".join("1.0" if r == c else "0.0" for r in range(P) for c in range(P))
              + "};",
-             f"int {fname}(const double* z, const double* S, double* y, double* dy, "
-             "double* w) {"]
+             f"int {fname}(const double* z, const double* S, double* y, double* dy) {{"]
     for i in program.cone(list(outputs)):
         node = program.nodes[i]
         if node[0] not in codegen._LEAVES:
@@ -214,7 +217,7 @@ def emit_tangent_function(program, outputs: Sequence[int], num_states: int,
     lines += [f"  for (int k = 0; k < {len(outputs)}; ++k) if (!isfinite(y[k])) return -1;",
               f"  for (int k = 0; k < {len(outputs) * P}; ++k) if (!isfinite(dy[k])) return -1;",
               "  return 0;", "}", ""]
-    return f"#define SE3_P {P}\n" + "\n".join(lines), max(1, len(tg.slot) * P)
+    return f"#define SE3_P {P}\n" + "\n".join(lines)
 
 
 _PROJECT_SO3 = r"""
@@ -255,10 +258,10 @@ _STEP = r"""
 
 /* k = (dS/dt, dL/dtheta, L) at (t, x, a) */
 static int se3_aug_rhs(double* z, double t, const double* x, const double* a, double* k,
-                       double* y, double* w) {
+                       double* y) {
   z[0] = t;
   memcpy(z + 1, x, sizeof(double) * SE3_N);
-  const int rc = se3_sens_rhs(z, a, y, k, w);
+  const int rc = se3_sens_rhs(z, a, y, k);
   k[SE3_NA - 1] = y[SE3_N];
   return rc;
 }
@@ -274,14 +277,13 @@ static int se3_aug_step(double* work, double* z, double t0, double h, const doub
   double* xm = SE3_AUG(5);
   double* xe = xm + SE3_N;
   double* y = xe + SE3_N;
-  double* w = y + SE3_N + 1;
-  if (se3_aug_rhs(z, t0, x0, a, k0, y, w)) return -1;
+  if (se3_aug_rhs(z, t0, x0, a, k0, y)) return -1;
   const double ha = h / 2;
   for (int i = 0; i < SE3_NA; ++i) as[i] = a[i] + k0[i] * ha;
-  if (se3_aug_rhs(z, t0 + h / 2, xm, as, k1, y, w)) return -1;
+  if (se3_aug_rhs(z, t0 + h / 2, xm, as, k1, y)) return -1;
   const double mh = -h, h2 = 2 * h;
   for (int i = 0; i < SE3_NA; ++i) as[i] = a[i] + (k0[i] * mh + k1[i] * h2);
-  if (se3_aug_rhs(z, t0 + h, xe, as, k2, y, w)) return -1;
+  if (se3_aug_rhs(z, t0 + h, xe, as, k2, y)) return -1;
   const double h6 = h / 6.0, h46 = 4 * h6;
   for (int i = 0; i < SE3_NA; ++i) a[i] += k0[i] * h6 + k1[i] * h46 + k2[i] * h6;
   return 0;
@@ -302,7 +304,7 @@ def augment_source(program, derivative_nodes: Sequence[int], cost_node: int,
     function of (f, L), the projection's derivative and the accepted step.  Returns
     (source, doubles of work after ``work_offset`` the augmented run needs)."""
     n = int(num_states)
-    tangent, wsize = emit_tangent_function(program, list(derivative_nodes) + [cost_node],
+    tangent = emit_tangent_function(program, list(derivative_nodes) + [cost_node],
                                            n, slots)
     proj = [f"se3_aug_project_{kind}(xx + {int(off)}, SE3_AUG(0), {int(off)});"
             for off, kind in projections]
@@ -313,4 +315,4 @@ def augment_source(program, derivative_nodes: Sequence[int], cost_node: int,
         f"#define SE3_AUG_FAILED {AUGMENT_FAILED}",
         tangent, _PROJECT_SO3, _STEP,
         "#define SE3_AUG_PROJECT(xx) do { " + " ".join(proj) + " } while (0)", ""])
-    return src, 5 * na + 3 * n + 1 + wsize
+    return src, 5 * na + 3 * n + 1

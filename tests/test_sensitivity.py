@@ -343,3 +343,21 @@ def test_the_slot_jacobian_chains_a_gain_into_its_derived_slot():
     assert J[k, 0] == pytest.approx(1.0, rel=1e-9)
     assert J[k + 1, 0] == pytest.approx(400.0, rel=1e-9)
     assert np.count_nonzero(J) == 2
+
+
+def test_a_run_that_meets_a_singularity_returns_its_outcome(tmp_path):
+    """test_batch's singular run (LookAtPoint straight above a vertical thrust): the
+    result carries the compiled run's outcome, the same error, not an exception."""
+    p = tmp_path / "singular.yaml"
+    p.write_text("target_position: [-1, 0, 0]\n"
+                 "extraction: !RotationExtraction {heading: !LookAtPoint {point: [0, 0, -5]}}\n")
+    sc = load_scenario(p)
+    runner = LoopRunner(sc, "compiled")
+    x0 = runner.plant.make_state(velocity=[-0.49475991368027483, 0, 0])
+    si = SensitivityIntegrator(runner.loop, sc.simulation, ["tracker.stabilizer.KR"], COST)
+    r = si.run(x0, 1.0)
+    ref = batch.CompiledIntegrator(runner.loop, sc.simulation, {}).run(x0, [k / 100 for k in
+                                                                            range(1, 101)])
+    assert r.outcome.code == ref.code == batch.FAILED
+    assert "heading h parallel to the thrust" in str(r.outcome.error)
+    assert str(r.outcome.error) == str(ref.error) and r.outcome.t == ref.t

@@ -217,6 +217,21 @@ def cost_node(prog, plan, cost: Sequence[CostTerm]) -> int:
     return terms[0] if len(terms) == 1 else prog.operation("add", *terms)
 
 
+class _AugmentedIntegrator(CompiledIntegrator):
+    """The compiled integrator on the augmented library's runner ``run``: no loggers, its
+    own ``z`` (the run's parameter values: integrators of one loop may run in threads)
+    and a work array of ``work`` doubles (the augmented state after the runner's own)."""
+
+    def __init__(self, loop, simulation, run, work: int):
+        super().__init__(loop, simulation, {})
+        cast = self.fns._cast.cast
+        self._work = np.zeros(work)
+        self._z = self.fns.z.copy()
+        self._ptr["work"] = cast("double*", self._work.ctypes.data)
+        self._ptr["z"] = cast("double*", self._z.ctypes.data)
+        self._run = run
+
+
 class SensitivityIntegrator:
     """Runs of a compiled loop with the cost and its gradient (module doc).
 
@@ -257,7 +272,6 @@ class SensitivityIntegrator:
         spec = [(name, roots, [tuple(g) for g in gds])
                 for name, roots, gds in plan["program"]["functions"]]
         L = cost_node(prog, plan, self.cost)
-        fns = loop.system.functions
         names = [f[0] for f in spec]
         sizes = [len(f[1]) for f in spec]
         offset = 5 * n + max(sizes + [1])
@@ -275,13 +289,8 @@ class SensitivityIntegrator:
                  "double*);\n")
         self._dl = ffi.dlopen(str(lib))
         self.library = lib
-        self._integrator = ci = CompiledIntegrator(loop, simulation, {})
-        ci._work = np.zeros(offset + extra)
-        ci._z = fns.z.copy()
-        ci._ptr["work"] = fns._cast.cast("double*", ci._work.ctypes.data)
-        ci._ptr["z"] = fns._cast.cast("double*", ci._z.ctypes.data)
-        ci._run = self._dl.se3_run
-        self._keep = (ffi, fns._cast)
+        self._integrator = _AugmentedIntegrator(loop, simulation, self._dl.se3_run,
+                                                offset + extra)
         self._aug = slice(offset, offset + n * len(self.slots) + len(self.slots) + 1)
         self._ffi = ffi
 

@@ -21,9 +21,10 @@ logic, floor and ceil have zero tangent.
 *Non-differentiable points* take the derivative of the branch the value takes, as
 Drake's ``AutoDiffXd`` does: ``ite(c, a, b)`` the tangent of the branch taken; ``fmin(a,
 b)`` that of ``b`` when ``b < a``, else of ``a`` (``std::min``'s choice, also at a tie),
-``fmax`` that of ``b`` when ``a < b``; ``fabs`` ``-da`` for ``a < 0``, else ``+da``.  A
-unary derivative that is infinite (sqrt at 0, asin at 1, ...) times a zero tangent is
-zero, not NaN (the value does not depend on the directions there).
+``fmax`` that of ``b`` when ``a < b``; ``fabs`` ``-da`` for ``a < 0``, else ``+da`` (pydrake's
+``min``, ``max`` and ``abs`` of AutoDiffXd at a tie and at 0 do the same).  One departure:
+a derivative that is infinite (sqrt at 0, asin at 1, ...) times a zero tangent is zero
+here, where AutoDiffXd gives NaN (the value does not depend on the directions there).
 
 **The augmented step.**  The runner of :mod:`se3drake.run.batch_c` is reused through its
 hooks (``SE3_AUG_*``): the state and its error control are untouched, so the steps are
@@ -44,7 +45,7 @@ the manifold.
 
 from __future__ import annotations
 
-from typing import Dict, List, Sequence, Tuple
+from typing import List, Sequence, Tuple
 
 from se3drake.run import codegen
 
@@ -84,8 +85,9 @@ class Tangents:
         self.n = int(num_states)
         self.direction = {int(k): j for j, k in enumerate(slots)}
         self.P = len(slots)
-        self.slot: Dict[int, int] = {}      # active operation node -> its tangent row in w
         self.active = set()
+        #: operations with tangent code.
+        self.operations = 0
 
     def seed(self, i) -> bool:
         """Mark node ``i`` active if it is (nodes in topological order); True if so."""
@@ -100,8 +102,7 @@ class Tangents:
         else:
             args = node[2:] if op == "ite" else node[1:]
             on = any(a in self.active for a in args)
-            if on:
-                self.slot[i] = len(self.slot)
+            self.operations += on
         if on:
             self.active.add(i)
         return on
@@ -122,6 +123,7 @@ def _tangent_lines(tg: Tangents, i) -> List[str]:
 
 
 def _tangent_body(tg: Tangents, i) -> List[str]:
+    """The block filling ``d`` (the node's tangent) by the operation's rule (module doc)."""
     prog = tg.program
     node = prog.nodes[i]
     op, args = node[0], node[1:]

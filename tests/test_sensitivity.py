@@ -240,7 +240,8 @@ def test_names_read_their_slot_and_bad_names_say_why():
     assert len(names) == plan["num_parameters"]
     # M1 = (2, 2, 2) is one slot: every entry names it
     k = slot_index(plan, "translational.law.M1")
-    assert slot_index(plan, "translational.law.M1[2]") == k and names[k] == "translational.law.M1[0]"
+    assert slot_index(plan, "translational.law.M1[2]") == k
+    assert names[k] == "translational.law.M1[0]"
     assert names[slot_index(plan, "tracker.stabilizer.KR")] == "tracker.stabilizer.KR"
     with pytest.raises(ValueError, match="constant of the generated code"):
         slot_index(plan, "translational.law.K1[0]")          # K1 = 1: structure

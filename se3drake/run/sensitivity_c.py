@@ -5,9 +5,10 @@ the compiled integrator takes beside the state (:mod:`se3drake.run.sensitivity` 
 **Forward mode on the program.**  A traced loop is a hash-consed table of operations
 (:class:`~se3drake.run.codegen.Program`, kept in the plan as ``plan["program"]``).  For
 directions ``theta_1..theta_P`` (the chosen parameter slots), every operation
-``v = op(a, b, ...)`` gets the tangent ``dv = sum_k (d op / d a_k) da_k``, a P-vector,
-emitted right after its value: the chain rule through the diagram is the program's own
-node order, so no symbolic Jacobian is ever formed (Drake's would rebuild the trees:
+``v = op(a, b, ...)`` gets the tangent ``dv = sum_k (d op / d a_k) da_k``: the partial
+derivatives are computed once beside the value, then the tangents in one straight-line
+sweep per direction (scalars, in the program's order): the chain rule through the
+diagram is the program's own node order, so no symbolic Jacobian is ever formed (Drake's would rebuild the trees:
 ``shared/notes``).  Seeds: the state input ``x_i`` carries the row ``S[i, :]`` of the
 sensitivity matrix S = dx/dtheta, the chosen parameter slot ``k`` the unit vector e_j, and
 everything else (time, constants, the other parameters) is passive: operations whose
@@ -108,89 +109,72 @@ class Tangents:
         return on
 
     def ref(self, i) -> str:
-        """C pointer to the P tangent entries of active node ``i``."""
+        """C of active node ``i``'s tangent in direction ``j`` (inside the sweep)."""
         node = self.program.nodes[i]
         if node[0] == "in":
-            return f"(S + {(node[1] - 1) * self.P})"
+            return f"S[{(node[1] - 1) * self.P} + j]"
         if node[0] == "par":
-            return f"(se3_eye + {self.direction[node[1]] * self.P})"
+            return f"(j == {self.direction[node[1]]} ? 1.0 : 0.0)"
         return f"d{i}"
 
 
-def _tangent_lines(tg: Tangents, i) -> List[str]:
-    """The C computing the tangent of active operation node ``i`` (a local array)."""
-    return [f"  double d{i}[SE3_P];"] + _tangent_body(tg, i)
-
-
-def _tangent_body(tg: Tangents, i) -> List[str]:
-    """The block filling ``d`` (the node's tangent) by the operation's rule (module doc)."""
+def _rule(tg: Tangents, i) -> Tuple[List[str], str]:
+    """Operation ``i``'s rule (module doc): the C of its coefficients (computed once,
+    beside the value) and of its tangent in direction ``j`` (the sweep)."""
     prog = tg.program
     node = prog.nodes[i]
     op, args = node[0], node[1:]
     name = lambda k: codegen.c_operand(prog, k)  # noqa: E731
     t = name(i)
-    on = [k for k in args if k in tg.active]
-    terms: List[Tuple[str, str]] = []         # (coefficient C, tangent pointer)
+    terms: List[Tuple[str, int]] = []         # (coefficient C or "", argument node)
     guarded = False
     if op == "add":
-        terms = [("", tg.ref(k)) for k in on]
+        terms = [("", k) for k in args if k in tg.active]
     elif op == "mul":
         for pos, k in enumerate(args):
             if k in tg.active:
                 others = [name(m) for q, m in enumerate(args) if q != pos]
-                terms.append((" * ".join(others) or "1.0", tg.ref(k)))
+                terms.append((" * ".join(others) or "1.0", k))
     elif op == "div":
         a, b = args
-        if a in tg.active:
-            terms.append((f"1.0 / {name(b)}", tg.ref(a)))
-        if b in tg.active:
-            terms.append((f"-{t} / {name(b)}", tg.ref(b)))
+        terms = [(f"1.0 / {name(b)}", a), (f"-{t} / {name(b)}", b)]
     elif op == "pow":
         a, b = args
-        if a in tg.active:
-            bn = prog.nodes[b]
-            p = float.fromhex(bn[1]) if bn[0] == "const" else None
-            coef = {2.0: f"2.0 * {name(a)}", 3.0: f"3.0 * {name(a)} * {name(a)}",
-                    -1.0: f"-{t} * {t}", 0.5: f"0.5 / {t}"}.get(p) if p is not None else None
-            if coef is None:
-                coef = f"{name(b)} * pow({name(a)}, {name(b)} - 1.0)"
-            terms.append((coef, tg.ref(a)))
-            guarded = p not in (2.0, 3.0, -1.0) and not (p is not None and p >= 1.0)
-        if b in tg.active:
-            terms.append((f"{t} * log({name(a)})", tg.ref(b)))
+        bn = prog.nodes[b]
+        p = float.fromhex(bn[1]) if bn[0] == "const" else None
+        coef = {2.0: f"2.0 * {name(a)}", 3.0: f"3.0 * {name(a)} * {name(a)}",
+                -1.0: f"-{t} * {t}", 0.5: f"0.5 / {t}"}.get(p) if p is not None else None
+        terms = [(coef or f"{name(b)} * pow({name(a)}, {name(b)} - 1.0)", a),
+                 (f"{t} * log({name(a)})", b)]
+        guarded = p not in (2.0, 3.0, -1.0) and not (p is not None and p >= 1.0)
     elif op == "atan2":
         y, x = args
         den = f"({name(x)} * {name(x)} + {name(y)} * {name(y)})"
-        if y in tg.active:
-            terms.append((f"{name(x)} / {den}", tg.ref(y)))
-        if x in tg.active:
-            terms.append((f"-{name(y)} / {den}", tg.ref(x)))
+        terms = [(f"{name(x)} / {den}", y), (f"-{name(y)} / {den}", x)]
     elif op in ("fmin", "fmax", "ite"):
         if op == "ite":
             cond, a, b = f"({name(args[0])} != 0.0)", args[1], args[2]
         else:
             a, b = args
-            cmp = "<" if op == "fmin" else ">"
-            cond = f"!({name(b)} {cmp} {name(a)})"
-        da = f"{tg.ref(a)}[j]" if a in tg.active else "0.0"
-        db = f"{tg.ref(b)}[j]" if b in tg.active else "0.0"
-        return [f"  {{ double* d = {tg.ref(i)}; const int c = {cond};",
-                f"    for (int j = 0; j < SE3_P; ++j) d[j] = c ? {da} : {db}; }}"]
+            cond = f"!({name(b)} {'<' if op == 'fmin' else '>'} {name(a)})"
+        da = tg.ref(a) if a in tg.active else "0.0"
+        db = tg.ref(b) if b in tg.active else "0.0"
+        return [f"  const int b{i} = {cond};"], f"b{i} ? {da} : {db}"
     elif op in _UNARY_DERIVATIVE:
-        terms = [(_UNARY_DERIVATIVE[op].format(a=name(args[0]), t=t), tg.ref(args[0]))]
+        terms = [(_UNARY_DERIVATIVE[op].format(a=name(args[0]), t=t), args[0])]
         guarded = op in _UNBOUNDED
     else:
         raise codegen.ProgramError(f"sensitivities: no tangent rule for operation {op!r}")
-    coefs = [f"const double c{q} = {c};" for q, (c, _) in enumerate(terms) if c]
+    terms = [(c, k) for c, k in terms if k in tg.active]
+    coefs = [f"  const double c{i}_{q} = {c};" for q, (c, _) in enumerate(terms) if c]
     parts = []
-    for q, (c, ref) in enumerate(terms):
-        term = f"c{q} * {ref}[j]" if c else f"{ref}[j]"
+    for q, (c, k) in enumerate(terms):
+        d = tg.ref(k)
+        term = f"c{i}_{q} * {d}" if c else d
         if guarded:      # an infinite derivative times a zero tangent is zero
-            term = f"({ref}[j] != 0.0 ? {term} : 0.0)"
+            term = f"({d} != 0.0 ? {term} : 0.0)"
         parts.append(term)
-    body = " + ".join(parts) or "0.0"
-    return [f"  {{ double* d = {tg.ref(i)}; {' '.join(coefs)}",
-            f"    for (int j = 0; j < SE3_P; ++j) d[j] = {body}; }}"]
+    return coefs, " + ".join(parts) or "0.0"
 
 
 def emit_tangent_function(program, outputs: Sequence[int], num_states: int,
@@ -198,24 +182,25 @@ def emit_tangent_function(program, outputs: Sequence[int], num_states: int,
     """C of ``int fname(const double* z, const double* S, double* y, double* dy)``: the
     values of ``outputs`` into ``y`` and their tangents into ``dy`` (row k: ``dy[k P ..
     k P + P)``) for the state tangents ``S`` (n x P, row-major) and the unit tangents of
-    ``slots`` (each operation's tangent a local array of P).  Returns 0, or -1 when a
-    value or a tangent is not finite."""
+    ``slots``.  The values and each rule's coefficients are computed once, then one
+    straight-line sweep of scalar tangents per direction.  Returns 0, or -1 when a value
+    or a tangent is not finite."""
     tg = Tangents(program, num_states, slots)
     P = tg.P
-    lines = [f"static const double se3_eye[{max(1, P * P)}] = {{"
-             + ", ".join("1.0" if r == c else "0.0" for r in range(P) for c in range(P))
-             + "};",
-             f"int {fname}(const double* z, const double* S, double* y, double* dy) {{"]
+    lines = [f"int {fname}(const double* z, const double* S, double* y, double* dy) {{"]
+    sweep = []
     for i in program.cone(list(outputs)):
         node = program.nodes[i]
         if node[0] not in codegen._LEAVES:
             lines.append(codegen.c_assignment(program, i))
         if tg.seed(i) and node[0] not in codegen._LEAVES:
-            lines += _tangent_lines(tg, i)
+            coefs, tangent = _rule(tg, i)
+            lines += coefs
+            sweep.append(f"    const double d{i} = {tangent};")
     for k, o in enumerate(outputs):
         lines.append(f"  y[{k}] = {codegen.c_operand(program, o)};")
-        src = f"{tg.ref(o)}[j]" if o in tg.active else "0.0"
-        lines.append(f"  for (int j = 0; j < SE3_P; ++j) dy[{k * P} + j] = {src};")
+        sweep.append(f"    dy[{k * P} + j] = {tg.ref(o) if o in tg.active else '0.0'};")
+    lines += ["  for (int j = 0; j < SE3_P; ++j) {"] + sweep + ["  }"]
     lines += [f"  for (int k = 0; k < {len(outputs)}; ++k) if (!isfinite(y[k])) return -1;",
               f"  for (int k = 0; k < {len(outputs) * P}; ++k) if (!isfinite(dy[k])) return -1;",
               "  return 0;", "}", ""]

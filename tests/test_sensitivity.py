@@ -238,6 +238,7 @@ def test_names_read_their_slot_and_bad_names_say_why():
     plan = runner.loop.plan
     names = slot_names(plan)
     assert len(names) == plan["num_parameters"]
+    assert [slot_index(plan, nm) for nm in names] == list(range(len(names)))
     # M1 = (2, 2, 2) is one slot: every entry names it
     k = slot_index(plan, "translational.law.M1")
     assert slot_index(plan, "translational.law.M1[2]") == k

@@ -118,7 +118,9 @@ def slot_index(plan, name: str) -> int:
             for p in plan.get("parameters", ())}
     m = _NAME.match(name)
     base, index = (m.group("base"), m.group("index")) if m else (name, None)
-    p = rows.get(base) if base in rows else rows.get(name)
+    if base not in rows and name in rows:    # a name with brackets of its own
+        base, index = name, None            # (a Drake leaf's numeric_parameter[i])
+    p = rows.get(base)
     if p is None:
         raise ValueError(f"sensitivities: no parameter {name!r} in the compiled loop (its "
                          f"parameters are {', '.join(rows) or 'none'})")

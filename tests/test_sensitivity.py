@@ -1,23 +1,27 @@
 """Exact gradients of a run's cost (se3drake.run.sensitivity): forward sensitivities from
 the compiled loop's own program, integrated beside the state.
 
-Three independent checks on two loops (Figure 5.2's rotation-matrix loop and Figure
-5.6's unit-quaternion loop, upside down, 2 s):
+Checks on two loops (Figure 5.2's rotation-matrix loop and Figure 5.6's unit-quaternion
+loop, upside down, 2 s unless said):
 
 * the run itself is the nominal compiled run (the same steps, the same final state bit
   for bit: the error control sees x only), and its cost is the integral of the nominal
   run's logged signals (trapezoid on the every-step log);
-* the gradient equals central differences of the cost computed by the same integrator,
-  at accuracy 1e-9 (there the run's discretisation error, and so the difference
-  between the discrete run's derivative and the continuous one's, is ~1e-8 relative;
-  the step h = 1e-5 |theta| keeps the differences' truncation error ~1e-10 and their
-  noise from the changed step sequence, ~ accuracy / h, below 1e-6 relative);
+* the gradient equals central differences of the cost computed by the same integrator
+  at accuracy 1e-9, to 1e-6 relative (measured: 2e-7 at most; 1e-5 to 1e-3 at the
+  scenarios' own 1e-4, where the differences are noisy: a changed theta changes the
+  adaptive steps, a jump of ~ accuracy / h in J; at 1e-9 with h = 1e-5 |theta| that
+  noise and the differences' truncation error, ~h^2, are both below 1e-6);
 * the gradient equals Drake's own forward-mode derivative: the scalar-generic diagram
   converted with ``ToAutoDiffXd()``, the chosen parameters set as AutoDiffXd through the
   blocks' ``use_runtime_parameters`` protocol, the cost a state of the diagram, integrated
-  by ``Simulator_[AutoDiffXd]`` with runge_kutta5 at accuracy 1e-11 (a different
-  integrator at its own tight accuracy, without the per-step projection: both
-  approximate the continuous-time derivative to ~1e-8 relative).
+  by ``Simulator_[AutoDiffXd]`` with runge_kutta5 at accuracy 1e-8 (a different
+  integrator, without the per-step projection), against this integrator at 1e-10: each
+  entry to 1e-6 of the gradient's norm (measured: 3e-7 on Figure 5.2 over 0.5 s, 4e-8
+  per entry on Figure 5.6 over 2 s; AutoDiffXd at 1e-11 and this integrator at 1e-9
+  over 2 s: 2e-9 per entry at most on both, after 36 s of AutoDiffXd simulation).
+* every operation the program can hold has its derivative as tangent (central
+  differences of the generated values), and a kink takes AutoDiffXd's branch.
 """
 
 import sys

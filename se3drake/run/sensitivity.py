@@ -246,7 +246,14 @@ class SensitivityIntegrator:
         parameters: the names differentiated with respect to (module doc).
         cost: the :class:`CostTerm` s.
         project_sensitivities: map S by the derivative of the per-step projection
-            (the default; False leaves S alone, for measuring what it changes).
+            (the default; False leaves S alone, for measuring what it changes: on the
+            two loops of the tests, 3e-5 of the gradient at accuracy 1e-4, 3e-10 at
+            1e-9, below the integrator's own error both times).
+
+    An instance runs one run at a time (its C keeps the run's state); threads each take
+    their own (they share the library, built once and cached with the loop's).
+    :attr:`slots` are the distinct slots differentiated, in the order of the C's
+    directions.
     Raises:
         ValueError: a loop the compiled integrator does not run, an unknown parameter or
             cost source, a loop traced before its program was kept (trace it again).

@@ -40,7 +40,7 @@ from se3drake.run.compiled_build import build_library
 from se3drake.run.sensitivity_c import emit_tangent_function
 from se3drake.run.compiled_run import CompiledStepper
 from se3drake.run.sensitivity import (CostTerm, SensitivityIntegrator, slot_index,
-                                      slot_jacobian, slot_names)
+                                      parameter_slots, slot_jacobian, slot_names)
 from se3drake.run.simulate import LoopRunner, build, initialize_context
 from se3drake.scenarios.library import resolve
 from se3drake.scenarios.tracking import load_scenario
@@ -252,6 +252,11 @@ def test_names_read_their_slot_and_bad_names_say_why():
         slot_index(plan, "translational.law.K1[0]")          # K1 = 1: structure
     with pytest.raises(ValueError, match="2 slots; name one entry"):
         slot_index(plan, "tracker.stabilizer.a")
+    # a whole parameter: each of its slots; none for one held as constants (K1 = 1)
+    a = parameter_slots(plan, "tracker.stabilizer.a")
+    assert a == [slot_index(plan, "tracker.stabilizer.a[0]"),
+                 slot_index(plan, "tracker.stabilizer.a[2]")]
+    assert parameter_slots(plan, "translational.law.K1") == []
     with pytest.raises(ValueError, match="no parameter 'tracker.KP'"):
         slot_index(plan, "tracker.KP")
     with pytest.raises(ValueError, match="out of range"):
@@ -367,3 +372,15 @@ def test_a_run_that_meets_a_singularity_returns_its_outcome(tmp_path):
     assert r.outcome.code == ref.code == batch.FAILED
     assert "heading h parallel to the thrust" in str(r.outcome.error)
     assert str(r.outcome.error) == str(ref.error) and r.outcome.t == ref.t
+    assert r.cost == np.inf and np.all(np.isnan(r.gradient))
+
+
+def test_a_whole_parameter_gives_one_entry_per_slot():
+    name = "thesis/fig5_2_rotation_upside_down"
+    sc, runner, x0, si = _setup(name)
+    whole = SensitivityIntegrator(runner.loop, sc.simulation,
+                                  ["tracker.stabilizer.a", "translational.law.K1"], COST)
+    each = SensitivityIntegrator(runner.loop, sc.simulation,
+                                 ["tracker.stabilizer.a[0]", "tracker.stabilizer.a[2]"], COST)
+    a, b = whole.run(x0, DURATION), each.run(x0, DURATION)
+    assert a.gradient.shape == (2,) and np.array_equal(a.gradient, b.gradient)

@@ -22,16 +22,19 @@ derivative of the discrete run for those steps (the step sizes held fixed), whic
 with the derivative of the continuous-time cost to the integrator's accuracy (the tests:
 central differences and Drake's ``AutoDiffXd`` simulation, 1e-6 relative).
 
-Parameters are named ``block.name`` (a parameter with one slot) or ``block.name[i]`` (its
-flat entry i), as :meth:`~se3drake.run.compiled.CompiledLoop.parameters` names them.  The
-derivative is with respect to the *slot* the entry reads: entries of a parameter that
+Parameters are named ``block.name[i]`` (its flat entry i: one gradient entry) or
+``block.name`` (every slot of the parameter, in order: one entry each; one for a scalar),
+as :meth:`~se3drake.run.compiled.CompiledLoop.parameters` names them
+(:func:`parameter_slots`).  The derivative is with respect to the *slot* an entry
+reads: entries of a parameter that
 were equal when the loop was traced share one slot (the layout's ``groups``: the thesis's
 ``M1 = (2, 2, 2)`` is one number of the code), so ``law.M1[0]`` and ``law.M1[2]`` both give
 dJ/d(that slot), the derivative for all three entries moved together.  Derived slots
 (``translational.law.K1_over_K2``, ``plant.inertia_inv``) are slots of their own: a gain
 that also enters a derived slot is chained by the caller (:func:`slot_index`,
-:func:`slot_names`).  Entries held as constants of the code (0, 1, not finite) have no
-slot: naming one is an error (build the loop with another value).
+:func:`slot_names`, :func:`slot_jacobian`).  Entries held as constants of the code (0,
+1, not finite) have no slot: naming one as ``block.name[i]`` is an error (build the loop
+with another value); ``block.name`` of a parameter without a slot gives no entry.
 """
 
 from __future__ import annotations
@@ -76,13 +79,15 @@ class SensitivityResult:
 
     Attributes:
         cost: J.
-        gradient: dJ/dtheta, one entry per parameter named (in that order).
+        gradient: dJ/dtheta, one entry per slot named (the names' order,
+            :func:`parameter_slots`).
         final_state: x(T) (the compiled loop's order).
         outcome: the run's :class:`~se3drake.run.batch.Outcome` (``code``, ``t``,
-            ``error``, ``steps``, ...); a run that stopped early has ``code`` !=
-            :data:`~se3drake.run.batch.COMPLETED` and the cost so far.
+            ``error``, ``steps``, ...); a run that stopped early (``code`` !=
+            :data:`~se3drake.run.batch.COMPLETED`) has an infinite cost and NaN
+            gradient and sensitivities (a partial integral is not the run's cost).
         steps: integrator steps taken.
-        sensitivity: S(T) = dx(T)/dtheta (n x named parameters).
+        sensitivity: S(T) = dx(T)/dtheta (n x the slots named).
     """
     cost: float
     gradient: np.ndarray
@@ -107,12 +112,15 @@ def slot_names(plan) -> List[str]:
     return out
 
 
-def slot_index(plan, name: str) -> int:
-    """The slot a parameter name reads (module doc).
+def parameter_slots(plan, name: str) -> List[int]:
+    """The slots a parameter name reads (module doc): ``block.name[i]`` the slot of flat
+    entry i; ``block.name`` every slot of the parameter, in order (one for a scalar or
+    a parameter whose entries share one; none when all its entries are constants of
+    the code).
 
     Raises:
-        ValueError: no such parameter, an index out of range, an entry the code holds
-            as a constant, or ``block.name`` of a parameter with several slots.
+        ValueError: no such parameter, an index out of range, or an entry the code
+            holds as a constant.
     """
     rows = {f"{plan['system_names'][p['block']]}.{p['name']}": p
             for p in plan.get("parameters", ())}
@@ -124,23 +132,33 @@ def slot_index(plan, name: str) -> int:
     if p is None:
         raise ValueError(f"sensitivities: no parameter {name!r} in the compiled loop (its "
                          f"parameters are {', '.join(rows) or 'none'})")
-    size = int(np.prod(p["shape"], dtype=int))
     if index is None:
-        if len(p["groups"]) != 1:
-            what = "no slot (its entries are constants of the code)" if not p["groups"] \
-                else f"{len(p['groups'])} slots"
-            raise ValueError(f"sensitivities: {name} has {what}; name one entry, "
-                             f"{name}[i] with i < {size}")
-        return p["offset"]
+        return [p["offset"] + g for g in range(len(p["groups"]))]
+    size = int(np.prod(p["shape"], dtype=int))
     i = int(index)
     if i >= size:
         raise ValueError(f"sensitivities: {name}: index {i} out of range (size {size})")
     for g, group in enumerate(p["groups"]):
         if i in group:
-            return p["offset"] + g
+            return [p["offset"] + g]
     raise ValueError(f"sensitivities: {name} = {float.fromhex(p['constants'][str(i)])!r} is "
                      "a constant of the generated code (0, 1 or not finite are structure): "
                      "build the loop with another value to differentiate with respect to it")
+
+
+def slot_index(plan, name: str) -> int:
+    """The one slot a parameter name reads (:func:`parameter_slots`).
+
+    Raises:
+        ValueError: as :func:`parameter_slots`, or ``block.name`` of a parameter with
+            several slots or none.
+    """
+    slots = parameter_slots(plan, name)
+    if len(slots) != 1:
+        what = "no slot (its entries are constants of the code)" if not slots \
+            else f"{len(slots)} slots"
+        raise ValueError(f"sensitivities: {name} has {what}; name one entry, {name}[i]")
+    return slots[0]
 
 
 def slot_jacobian(vector_of: Callable[[np.ndarray], np.ndarray], gains,
@@ -272,7 +290,7 @@ class SensitivityIntegrator:
         self.loop, self.plan = loop, plan
         self.parameters = list(parameters)
         self.cost = list(cost)
-        named = [slot_index(plan, name) for name in self.parameters]
+        named = [k for name in self.parameters for k in parameter_slots(plan, name)]
         self.slots = sorted(set(named))
         self._column = [self.slots.index(k) for k in named]
         n = self.n = int(plan["num_states"])
@@ -324,6 +342,8 @@ class SensitivityIntegrator:
         P, n = len(self.slots), self.n
         a = ci._work[self._aug]
         S, dJ, J = a[:n * P].reshape(n, P), a[n * P:n * P + P], float(a[-1])
+        if code != COMPLETED:       # the integral so far is not the run's cost
+            J, dJ, S = math.inf, np.full(P, math.nan), np.full((n, P), math.nan)
         return SensitivityResult(cost=J, gradient=dJ[self._column].copy(),
                                  final_state=outcome.x, outcome=outcome, steps=outcome.steps,
                                  sensitivity=S[:, self._column].copy())

@@ -20,7 +20,10 @@ takes after each accepted step.  Drake's ``runge_kutta3`` error control sees x o
 the steps (and the state, bit for bit) are the nominal run's: the gradient is the exact
 derivative of the discrete run for those steps (the step sizes held fixed), which agrees
 with the derivative of the continuous-time cost to the integrator's accuracy (the tests:
-central differences and Drake's ``AutoDiffXd`` simulation, 1e-6 relative).
+central differences and Drake's ``AutoDiffXd`` simulation, 1e-6 relative).  J itself is
+integrated by the same tableau on the same stages, so it is not a trapezoid rule on the
+logged steps: on Figure 5.2's loop over 2 s at its accuracy 1e-4 the two differ by 3e-5
+relative, each within 2e-5 of the value at accuracy 1e-10.
 
 Parameters are named ``block.name[i]`` (its flat entry i: one gradient entry) or
 ``block.name`` (every slot of the parameter, in order: one entry each; one for a scalar),
@@ -272,6 +275,7 @@ class SensitivityIntegrator:
     their own (they share the library, built once and cached with the loop's).
     :attr:`slots` are the distinct slots differentiated, in the order of the C's
     directions.
+
     Raises:
         ValueError: a loop the compiled integrator does not run, an unknown parameter or
             cost source, a loop traced before its program was kept (trace it again).

@@ -160,8 +160,15 @@ def _autodiff_cost(sc, names, cost, accuracy=1e-11):
     sim.get_mutable_integrator().set_target_accuracy(accuracy)
     actx = sim.get_mutable_context()
     actx.SetContinuousState(np.array([AutoDiffXd(v, np.zeros(P)) for v in x0], dtype=object))
-    sim.Initialize()
-    sim.AdvanceTo(DURATION)
+    # numpy checks the floating-point flags after each object-array loop: under pytest,
+    # after the loops were traced in the process (a cold cache), an AutoDiffXd
+    # subtraction in the translational law of Figure 5.6's loop reported "invalid value"
+    # (every time; never outside pytest, nor with numpy's "call" mode to inspect it: a
+    # flag of pydrake's object arithmetic, as for Expression, drake#17898).  The values
+    # are compared below: a real NaN fails there.
+    with np.errstate(invalid="ignore"):
+        sim.Initialize()
+        sim.AdvanceTo(DURATION)
     Jad = actx.get_continuous_state_vector().CopyToVector()[-1]
     return Jad.value(), np.asarray(Jad.derivatives())
 

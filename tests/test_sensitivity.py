@@ -391,3 +391,23 @@ def test_a_whole_parameter_gives_one_entry_per_slot():
                                  ["tracker.stabilizer.a[0]", "tracker.stabilizer.a[2]"], COST)
     a, b = whole.run(x0, DURATION), each.run(x0, DURATION)
     assert a.gradient.shape == (2,) and np.array_equal(a.gradient, b.gradient)
+
+
+def test_the_loops_tangent_is_the_derivative_of_its_derivatives():
+    """f_x S + f_theta of Figure 5.2's loop at its start, against central differences
+    of the generated derivatives along (S, e_theta)."""
+    sc, runner, x0, si = _setup("thesis/fig5_2_rotation_upside_down")
+    theta = runner.loop.system.parameter_vector()
+    P = len(si.slots)
+    S = np.random.default_rng(3).normal(size=(x0.size, P)) * 0.1
+    x = x0 + 0.05
+    f, L, dS, dL = si.tangent(0.3, x, S)
+    for j, k in enumerate(si.slots):
+        h = 1e-6 * abs(theta[k])
+        up, down = theta.copy(), theta.copy()
+        up[k] += h
+        down[k] -= h
+        fu, Lu, _, _ = si.tangent(0.3, x + h * S[:, j], S, up)
+        fd, Ld, _, _ = si.tangent(0.3, x - h * S[:, j], S, down)
+        np.testing.assert_allclose(dS[:, j], (fu - fd) / (2 * h), rtol=1e-6, atol=1e-6)
+        assert dL[j] == pytest.approx((Lu - Ld) / (2 * h), rel=1e-6)

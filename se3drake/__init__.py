@@ -6,7 +6,7 @@ The science is A. Roza, "Motion control of rigid bodies in SE(3)" (Toronto, 2012
 actuator models, the environment, the estimators, the references), the loop builders
 (``build_position_loop``, ...) and one function per verb of the command line
 (``load_scenario``, ``simulate``, ``linearize``, ``compare``, ``delay_margin``,
-``monte_carlo``, ``robustness``: :mod:`se3drake.api.verbs`), each returning a result
+``monte_carlo``, ``robustness``, ``tune``: :mod:`se3drake.api.verbs`), each returning a result
 object with its data and ``write(folder)``.  Names are imported on first use.
 """
 
@@ -102,6 +102,9 @@ _EXPORTS = {
     "TranslationalController": "se3drake.blocks.control.systems",
     "TranslationalController_": "se3drake.blocks.control.systems",
     "triad": "se3drake.blocks.estimation.sensors",
+    "tune": "se3drake.api.verbs",
+    "TuneResult": "se3drake.api.results",
+    "TuneSpec": "se3drake.scenarios.tune",
     "UnderwaterVehicle": "se3drake.blocks.vehicle.underwater_vehicle",
     "VehiclePlant": "se3drake.blocks.vehicle.vehicle_plant",
     "VehiclePlant_": "se3drake.blocks.vehicle.vehicle_plant",
@@ -199,6 +202,9 @@ __all__ = [
     "TranslationalController",
     "TranslationalController_",
     "triad",
+    "tune",
+    "TuneResult",
+    "TuneSpec",
     "UnderwaterVehicle",
     "VehiclePlant",
     "VehiclePlant_",

@@ -46,7 +46,8 @@ from se3drake.scenarios.vehicles import check_not_vehicle_file
 from se3drake.scenarios.path import (PathScenario, PathScenarioError, bound_warning,
                                      build_law, dump_path_scenario, load_path_scenario,
                                      validate_path_scenario)
-from se3drake.scenarios.show import header_for, read_robustness, show_position_text, show_text
+from se3drake.scenarios.show import (header_for, read_robustness, read_tune_block,
+                                     show_position_text, show_text)
 from se3drake.scenarios.tracking import Scenario, load_scenario, validate
 from se3drake.scenarios.validation import read_scenario_text
 from se3drake.reports.delay_margin_report import write_report as write_delay_margin_report
@@ -167,6 +168,7 @@ class PositionLoopKind(ScenarioKind):
     def read(self, path):
         sc = load_scenario(path)
         sc._robustness = read_robustness(path)    # the block load_scenario checks, kept
+        sc._tune = read_tune_block(path)
         return sc
 
     def load(self, path, duration=None):
@@ -204,7 +206,8 @@ class PositionLoopKind(ScenarioKind):
         return self.PRINTED_KEYS
 
     def show(self, sc):
-        return show_position_text(sc, getattr(sc, "_robustness", None))
+        return show_position_text(sc, getattr(sc, "_robustness", None),
+                                  getattr(sc, "_tune", None))
 
     def linearize(self, sc, path=None):
         try:

@@ -27,6 +27,7 @@ from se3drake.reports.delay_margin_report import write_report as write_delay_mar
 from se3drake.reports.montecarlo_report import write_report as write_montecarlo
 from se3drake.reports.robustness_report import write_report as write_robustness
 from se3drake.reports.stability_report import write_report as write_stability
+from se3drake.reports.tune_report import write_report as write_tune
 from se3drake.run.summary import ABSENT_MEANINGS
 from se3drake.run.tables import csv_rows
 from se3drake.studies.montecarlo import REPLAYS
@@ -214,5 +215,30 @@ class RobustnessResult:
         return self.data
 
 
+@dataclass
+class TuneResult:
+    """A tuning (:func:`se3drake.tune`): ``data`` is ``tune.json``'s dict with the tuned
+    scenario under ``tuned_scenario`` (None when no point passed every check)."""
+    data: Dict[str, Any]
+    spec: Any = field(repr=False)
+    source_text: Optional[str] = field(default=None, repr=False)
+
+    @property
+    def gains(self) -> Optional[Dict[str, float]]:
+        """The tuned gains by name (``translational.K1[0]``, ``tracker.KR``)."""
+        return self.data.get("gains_after")
+
+    @property
+    def scenario(self):
+        """The tuned scenario (a :class:`~se3drake.scenarios.tracking.Scenario`)."""
+        return self.data.get("tuned_scenario")
+
+    def write(self, folder, *, force: bool = False) -> Dict[str, Any]:
+        """tuned_scenario.yaml, cost.png, tune.md, tune.json, as ``se3drake tune``."""
+        write_tune(self.data, prepare(folder, force=force, verb="tune"), self.spec,
+                   self.source_text)
+        return self.data
+
+
 __all__ = ["SimulationResult", "LinearizationResult", "CompareResult", "DelayMarginResult",
-           "MonteCarloResult", "RobustnessResult", "complex_array"]
+           "MonteCarloResult", "RobustnessResult", "TuneResult", "complex_array"]

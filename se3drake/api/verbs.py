@@ -31,7 +31,8 @@ from pydrake.systems.analysis import Simulator
 
 from se3drake.api.kinds import kind_of, load_any
 from se3drake.api.results import (CompareResult, DelayMarginResult, LinearizationResult,
-                                  MonteCarloResult, RobustnessResult, SimulationResult)
+                                  MonteCarloResult, RobustnessResult, SimulationResult,
+                                  TuneResult)
 from se3drake.blocks.estimation.complementary_filter import ComplementaryFilterSystem
 from se3drake.blocks.vehicle.actuator import hover_control
 from se3drake.core.geometry import euler_to_rotation
@@ -45,6 +46,8 @@ from se3drake.scenarios import library
 from se3drake.scenarios.common import Simulation
 from se3drake.scenarios.robustness import RobustnessSpec, with_overrides
 from se3drake.scenarios.tracking import load_robustness
+from se3drake.scenarios.tune import TuneSpec, parse_weights, read_tune
+from se3drake.scenarios.validation import read_scenario_text
 from se3drake.scenarios.vehicles import expand_vehicle, load_vehicle_file, vehicle_path
 from se3drake.studies.compare import compare as _compare
 from se3drake.studies.delay_margin import delay_margin_report, parse_scale_gains
@@ -52,6 +55,8 @@ from se3drake.studies.montecarlo import run_montecarlo
 from se3drake.studies.montecarlo_comparisons import unwinding_comparison
 from se3drake.studies.robustness import run_robustness
 from se3drake.studies.stability import linearize_loop
+from se3drake.studies.tune import tune as _tune
+from se3drake.studies.tune_gradient import FiniteDifferenceSensitivity
 
 #: a loop built in Python runs this long when no duration is given (s).
 DEFAULT_LOOP_DURATION = 10.0
@@ -357,5 +362,38 @@ def robustness(scenario, samples: int, *, seed: int = 0, vary=None,
     return RobustnessResult(res, sc, spec)
 
 
+def tune(scenario, *, spec: Optional[TuneSpec] = None, free: Optional[Sequence[str]] = None,
+         weights: Optional[str] = None, progress: Optional[bool] = True, callback=None,
+         integrator=FiniteDifferenceSensitivity, **options) -> TuneResult:
+    """Gains that minimise a cost over a set of runs inside the laws' conditions
+    (``se3drake tune``, :mod:`se3drake.studies.tune`).  The settings: ``spec``, else the
+    file's ``tune:`` key (defaults without one), with ``free`` (gain names),
+    ``weights`` (``"position=1,torque=0.01"``) and any other
+    :class:`~se3drake.scenarios.tune.TuneSpec` field as a keyword (``samples=8``,
+    ``iterations=20``, ``workers=2``, ...) over it; the file's ``robustness:`` ranges
+    are drawn from with ``robustness=True``."""
+    text, source = None, None
+    if scenario is None or isinstance(scenario, (str, os.PathLike)):
+        path = None if scenario is None else _file(scenario)
+        sc, rspec = load_robustness(path)
+        file_spec = read_tune(path) if path is not None else TuneSpec()
+        text = read_scenario_text(path) if path is not None else None
+        source = None if scenario is None else os.fspath(scenario)
+    else:
+        sc, rspec = _position(scenario, "tune")[0], RobustnessSpec()
+        file_spec = TuneSpec()
+    base = file_spec if spec is None else spec
+    unknown = sorted(set(options) - {f.name for f in dataclasses.fields(TuneSpec)})
+    if unknown:
+        raise TypeError(f"tune: unknown option(s) {', '.join(unknown)}")
+    if free is not None:
+        options["free"] = list(free)
+    base = parse_weights(weights, dataclasses.replace(base, **options).check())
+    res = _tune(sc, base, robustness=rspec, integrator=integrator, progress=progress,
+                callback=callback)
+    res["source"] = source
+    return TuneResult(res, base, text)
+
+
 __all__ = ["load_scenario", "simulate", "linearize", "compare", "delay_margin",
-           "monte_carlo", "robustness"]
+           "monte_carlo", "robustness", "tune"]

@@ -10,6 +10,7 @@
     se3drake benchmark [--out analysis/benchmarks.md]
     se3drake montecarlo SCENARIO --samples N [--seed S] [--workers W] [--out DIR] ...
     se3drake robustness SCENARIO --vary NAME=a,b ... [--out DIR]
+    se3drake tune SCENARIO [--free NAME ...] [--weights NAME=V,...] [--out DIR] ...
     se3drake report [--out analysis] [--quick]
     se3drake scenarios
     se3drake show-scenario [SCENARIO]
@@ -26,6 +27,7 @@ import sys
 from se3drake.cli.messages import say as _say
 from se3drake.cli.robustness_options import STEPPER_HELP
 from se3drake.cli.robustness_options import add_parser as _robustness_parser
+from se3drake.cli.tune_options import add_parser as _tune_parser
 from se3drake.core.errors import (
     EXIT_INPUT,
     EXIT_INTERNAL,
@@ -233,6 +235,7 @@ def _parser():
     mc.set_defaults(func="_cmd_montecarlo")
 
     _robustness_parser(sub, _common)
+    _tune_parser(sub, _common)
 
     rp = sub.add_parser("report", help="regenerate the reports of record under analysis/ "
                         "(stability of every diagram, comparisons, reproduction, Monte Carlo)")

@@ -12,6 +12,7 @@ from se3drake.cli.formation_commands import montecarlo_command
 from se3drake.cli.messages import say as _say
 from se3drake.cli.montecarlo_command import main as montecarlo
 from se3drake.cli.robustness_command import main as robustness
+from se3drake.cli.tune_command import main as tune
 from se3drake.core.errors import (
     EXIT_INTERRUPTED,
     InputError,
@@ -176,3 +177,7 @@ def _cmd_montecarlo(args):
 
 def _cmd_robustness(args):
     return robustness(args)
+
+
+def _cmd_tune(args):
+    return tune(args)

@@ -11,7 +11,9 @@
 * ``analysis/tracking_vs_path.md`` and ``analysis/figures/tracking_vs_path*.png`` —
   the thesis's case for path following over trajectory tracking, measured
   (``python -m se3drake.reports.tracking_vs_path_report``);
-* ``analysis/montecarlo.md`` — the almost-global Monte Carlo study, unless ``--quick``.
+* ``analysis/montecarlo.md`` — the almost-global Monte Carlo study, unless ``--quick``;
+* ``analysis/tuning.md`` — gains tuned inside the theorems (``se3drake tune``; alone:
+  ``python -m se3drake.reports.tuning_record --record``), unless ``--quick``.
 
 The benchmark (``se3drake benchmark``) is separate: its numbers depend on the load
 of the machine, so it is run on its own.
@@ -31,6 +33,7 @@ from se3drake.reports.reproduction import main as reproduce
 from se3drake.reports.robustness_record import report as robustness_report
 from se3drake.reports.stability_report import write_report
 from se3drake.reports.tracking_vs_path_report import report
+from se3drake.reports.tuning_record import report as tuning_report
 from se3drake.scenarios.kinds import scenario_kind
 from se3drake.scenarios.tracking import load_scenario
 from se3drake.scenarios.validation import read_scenario_text
@@ -249,5 +252,6 @@ def main(quick=False, out=None):
     if not quick:
         montecarlo_report(str(out / "montecarlo.md"))
         robustness_report(out / "robustness.md")
+        tuning_report(out / "tuning.md")
     print(f"se3drake report: regenerated {out}")
     return 0

@@ -173,6 +173,12 @@ def _range(name, r):
 def split_robustness(text: str, where: str = "<yaml string>") -> Tuple[str, Optional[str]]:
     """(the scenario text without its top-level ``robustness:`` key, that key's lines
     or None).  The lines are cut from the text (tags and comments elsewhere kept)."""
+    return split_key(text, "robustness", where)
+
+
+def split_key(text: str, key: str, where: str = "<yaml string>") -> Tuple[str, Optional[str]]:
+    """(the text without its top-level ``key:`` block, that block's lines or None): a
+    block the scenario's schema does not hold (``robustness:``, ``tune:``)."""
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as e:
@@ -183,14 +189,14 @@ def split_robustness(text: str, where: str = "<yaml string>") -> Tuple[str, Opti
     if not isinstance(root, yaml.MappingNode):
         return text, None
     found = [(k, v) for k, v in root.value
-             if isinstance(k, yaml.ScalarNode) and k.value == "robustness"]
+             if isinstance(k, yaml.ScalarNode) and k.value == key]
     if not found:
         return text, None
     if len(found) > 1:
-        raise InputError(f"{where}: the key 'robustness' is given twice")
+        raise InputError(f"{where}: the key '{key}' is given twice")
     k, v = found[0]
     if k.start_mark.column != 0:
-        raise InputError(f"{where}: write 'robustness:' as a block at the start of a line "
+        raise InputError(f"{where}: write '{key}:' as a block at the start of a line "
                          "(a top-level key)")
     lines = text.splitlines(keepends=True)
     start = k.start_mark.line

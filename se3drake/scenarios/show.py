@@ -42,6 +42,7 @@ import yaml
 
 from se3drake.scenarios.kinds import top_level_keys
 from se3drake.scenarios.robustness import RobustnessSpec, parse_spec, split_robustness
+from se3drake.scenarios.tune import TuneSpec, parse_tune, split_tune
 from se3drake.scenarios.validation import read_scenario_text
 
 #: lines longer than this are written in block style (a list: one row per line).
@@ -353,13 +354,33 @@ def read_robustness(path) -> Optional["RobustnessSpec"]:
     return parse_spec(snippet, str(path))
 
 
-def show_position_text(sc, robustness: Optional["RobustnessSpec"] = None) -> str:
+TUNE_DOC = ("tune: what 'se3drake tune' minimises, over which runs and under which limits "
+            "(only that verb reads it; se3drake.scenarios.tune).")
+
+
+def read_tune_block(path) -> Optional["TuneSpec"]:
+    """The ``tune:`` block of a position-loop file (None: the file has none)."""
+    if path is None:
+        return None
+    text = read_scenario_text(path)
+    if "tune" not in top_level_keys(text):
+        return None
+    return parse_tune(split_tune(text, str(path))[1], str(path))
+
+
+def show_position_text(sc, robustness: Optional["RobustnessSpec"] = None,
+                       tune: Optional["TuneSpec"] = None) -> str:
     """``show-scenario`` of a position-loop scenario: :func:`show_text` and the file's
-    ``robustness:`` block (``robustness``; None: the block, commented, with its
+    ``robustness:`` and ``tune:`` blocks (None: the block, commented, with its
     defaults)."""
     if robustness is not None:
         extra = block_text("robustness", robustness, ROBUSTNESS_DOC)
     else:
         extra = commented_block_text("robustness", RobustnessSpec(), ROBUSTNESS_DOC
                                      + " Unset by default: nothing varied; e.g.:")
+    if tune is not None:
+        extra = extra + block_text("tune", tune, TUNE_DOC)
+    else:
+        extra = extra + commented_block_text("tune", TuneSpec(), TUNE_DOC
+                                             + " Unset by default: these defaults:")
     return show_text(sc, header=header_for("position-loop"), extra=extra)

@@ -55,6 +55,7 @@ from se3drake.core.limits import check_magnitude
 from se3drake.scenarios.common import Simulation, Vehicle, _first_line, locate_schema_error
 from se3drake.scenarios.kinds import is_path_scenario_text, top_level_keys
 from se3drake.scenarios.robustness import RobustnessSpec, parse_spec, split_robustness
+from se3drake.scenarios.tune import parse_tune, split_tune
 from se3drake.scenarios.validation import (
     BACKENDS,
     check_block,
@@ -237,6 +238,14 @@ def load_scenario(path=None, *, data=None) -> Scenario:
             msg = str(e)
             raise ScenarioError(msg if msg.startswith(f"{where}: ") else f"{where}: {msg}") \
                 from e
+    if "tune" in top_level_keys(text):      # what `se3drake tune` minimises: checked here
+        text, snippet = split_tune(text, where)
+        try:
+            parse_tune(snippet, where)
+        except InputError as e:
+            msg = str(e)
+            raise ScenarioError(msg if msg.startswith(f"{where}: ") else f"{where}: {msg}") \
+                from e
     try:      # ``vehicle: crazyflie`` (a vehicle file of diagrams/vehicles) expanded
         text = expand_vehicle_text(text, Path(path).parent if path is not None else None,
                                    include_drag=True)
@@ -249,7 +258,7 @@ def load_scenario(path=None, *, data=None) -> Scenario:
     try:
         sc = yaml_load_typed(schema=Scenario, data=text, defaults=Scenario())
     except Exception as e:  # noqa: BLE001 - yaml_load_typed raises RuntimeError/ValueError
-        located = locate_schema_error(text, Scenario, extra_keys=("robustness",))
+        located = locate_schema_error(text, Scenario, extra_keys=("robustness", "tune"))
         raise ScenarioError(f"{where}: {located or _first_line(e)}") from e
     _name_from_file(sc, text, path)
     try:

@@ -1,0 +1,161 @@
+"""``se3drake tune`` (issue 23): the tuned gains keep every law's conditions, lower the
+cost on runs the tuner did not see, and are written as a scenario that runs; bad input
+is exit code 2; Ctrl-C returns the best feasible point; the gains -> slots map and the
+laws' linear conditions are exact.  Short runs, few iterations: a few seconds."""
+
+import json
+
+import numpy as np
+import pytest
+
+import se3drake
+from se3drake.blocks.control.nested_saturation import NestedSaturation
+from se3drake.cli.app import main as cli
+from se3drake.core.errors import EXIT_INPUT, EXIT_OK
+from se3drake.scenarios.library import scenario_file
+from se3drake.scenarios.tracking import load_scenario, validate
+from se3drake.studies.tune_gains import (GainMap, free_gains, gain_values, law_conditions,
+                                         linear_constraints, with_gains)
+
+F = "thesis/fig5_2_rotation_upside_down"
+QUICK = dict(samples=1, held_out=2, duration=3.0, iterations=3)
+
+
+@pytest.fixture(scope="module")
+def tuned():
+    return se3drake.tune(F, progress=False, **QUICK)
+
+
+def test_tuned_gains_keep_every_law_condition(tuned):
+    d = tuned.data
+    assert d["gains_after"] is not None and d["status"] in ("converged", "stopped")
+    sc = tuned.scenario
+    validate(sc)                                     # every law's check(), as loading does
+    law = sc.translational
+    NestedSaturation(law.M1, law.M2, law.K1, law.K2).check(sc.vehicle.gravity)
+    sc.tracker.check()
+    for c in law_conditions(sc):
+        lhs = sum(w * gain_values(sc, [g])[0] for g, w in c.coeffs.items())
+        assert lhs <= c.bound, c.text
+    # the gains moved, within their bounds
+    g0 = np.array(list(d["gains_before"].values()))
+    g1 = np.array(list(d["gains_after"].values()))
+    assert np.max(np.abs(g1 / g0 - 1)) > 1e-3
+    lo, hi = d["spec"]["bounds"]
+    assert np.all(g1 / g0 >= lo * (1 - 1e-9)) and np.all(g1 / g0 <= hi * (1 + 1e-9))
+
+
+def test_cost_falls_on_the_tuning_and_on_held_out_runs(tuned):
+    d = tuned.data
+    assert d["cost_after"] < d["cost_before"]
+    assert d["cost_after"] == min(r["cost"] for r in d["evaluations"] if r["feasible"])
+    comp = d["comparison"]
+    before, after = comp["before"]["held_out_runs"], comp["after"]["held_out_runs"]
+    assert before["runs"] == after["runs"] == QUICK["held_out"]
+    assert after["mean_cost"] < before["mean_cost"]
+    # the tuning runs' cost measured again from the logs is the tuner's cost at the start
+    assert comp["before"]["tuning_runs"]["mean_cost"] == pytest.approx(d["cost_before"],
+                                                                        rel=1e-9)
+    assert comp["after"]["verdict"] == "asymptotically stable"
+    assert all(z[0] < 0 for z in comp["after"]["eigenvalues"])
+
+
+def test_tuned_file_loads_with_the_gains_and_runs(tuned, tmp_path, capsys):
+    out = tmp_path / "tune"
+    tuned.write(out)
+    names = json.loads((out / "tune.json").read_text())["files"]
+    assert set(names) == {"tuned_scenario.yaml", "cost.png", "tune.md", "tune.json"}
+    data = json.loads((out / "tune.json").read_text())
+    assert data["cost_per_evaluation"][0] == data["cost_before"]
+    text = (out / "tuned_scenario.yaml").read_text()
+    assert text.startswith("# Gains tuned by `se3drake tune`")
+    sc = load_scenario(out / "tuned_scenario.yaml")
+    gains = free_gains(sc)
+    assert np.allclose(gain_values(sc, gains), list(tuned.gains.values()), rtol=1e-15)
+    assert "| mean cost, held-out runs |" in (out / "tune.md").read_text()
+    rc = cli(["simulate", str(out / "tuned_scenario.yaml"), "--duration", "2", "--no-plots",
+              "--out", str(tmp_path / "sim")])
+    assert rc == EXIT_OK
+    assert (tmp_path / "sim" / "summary.json").exists()
+
+
+def test_ctrl_c_returns_the_best_feasible_point_so_far():
+    seen = []
+
+    def stop_at_third(rec):
+        seen.append(rec)
+        if rec["evaluation"] == 3:
+            raise KeyboardInterrupt
+    res = se3drake.tune(F, progress=False, callback=stop_at_third, samples=0, held_out=0,
+                        duration=2.0, iterations=5).data
+    assert res["status"] == "interrupted" and res["interrupted"]
+    assert len(res["evaluations"]) == 3
+    best = min((r for r in seen if r["feasible"]), key=lambda r: r["cost"])
+    assert res["gains_after"] == dict(zip(res["free"], best["gains"]))
+
+
+def test_a_point_over_the_torque_limit_is_never_returned():
+    res = se3drake.tune(F, progress=False, samples=0, held_out=0, duration=2.0,
+                        iterations=1, max_torque=1.0).data
+    assert res["status"] == "infeasible" and res["gains_after"] is None
+    assert res["refused"] and all("max torque" in " ".join(r["violations"])
+                                  for r in res["refused"])
+
+
+@pytest.mark.parametrize("argv, what", [
+    (["--free", "translational.K9"], "translational.K9"),
+    (["--free", "tracker.KR[3]"], "tracker.KR"),
+    (["--weights", "position=-1"], "position"),
+    (["--weights", "speed=1"], "speed=1"),
+    (["--weights", "position=0,thrust=0,torque=0"], "nothing to minimise"),
+    (["--samples", "-1"], "--samples"),
+])
+def test_bad_input_is_exit_2_naming_it(tmp_path, capsys, argv, what):
+    out = tmp_path / "never"
+    rc = cli(["tune", F, "--out", str(out)] + argv)
+    err = capsys.readouterr().err
+    assert rc == EXIT_INPUT
+    assert what in err and "se3drake tune:" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_bad_tune_block_in_the_file_names_the_key(tmp_path, capsys):
+    f = tmp_path / "bad.yaml"
+    f.write_text("tune: {torque: -0.5}\n")
+    rc = cli(["simulate", str(f), "--out", str(tmp_path / "o")])
+    assert rc == EXIT_INPUT
+    assert "tune.torque must be >= 0" in capsys.readouterr().err
+
+
+def test_the_slot_map_chains_the_derived_ratio_exactly():
+    sc = load_scenario(scenario_file(F))
+    gains = free_gains(sc, ["translational.K1", "translational.K2"])
+    g = np.array([1.3, 2.0, 0.7, 0.9, 1.1, 2.5])
+    gm = GainMap(sc, gains)
+    J = gm.jacobian(g)["translational.law.K1_over_K2"]          # d(K1/K2)_j / d g
+    K1, K2 = g[:3], g[3:]
+    exact = np.hstack([np.diag(1.0 / K2), np.diag(-K1 / K2 ** 2)])
+    assert np.allclose(J, exact, rtol=1e-7, atol=1e-9)
+    assert np.allclose(gm.jacobian(g)["translational.law.K1"], np.hstack(
+        [np.eye(3), np.zeros((3, 3))]), atol=1e-8)
+
+
+def test_linear_conditions_are_the_law_check():
+    sc = load_scenario(scenario_file(F))
+    gains = free_gains(sc, ["translational.M1", "translational.M2"])
+    A, b, _ = linear_constraints(sc, gains)
+    rng = np.random.default_rng(4)
+    agree = 0
+    for _ in range(200):
+        g = rng.uniform(0.5, 12.0, 6)
+        inside = bool(np.all(A @ g <= b))
+        try:
+            with_gains(sc, gains, g).translational.check(sc.vehicle.gravity)
+            ok = True
+        except ValueError:
+            ok = False
+        margin = np.min(np.abs(A @ g - b))
+        if margin > 1e-2:                       # away from the margins of MARGIN
+            assert inside == ok, g
+            agree += 1
+    assert agree > 150

@@ -256,6 +256,7 @@ VERBS = {
     "montecarlo": lambda f, o: ["montecarlo", f, "--samples", "1", "--out", o],
     "robustness": lambda f, o: ["robustness", f, "--samples", "1", "--out", o],
     "show-scenario": lambda f, o: ["show-scenario", f],
+    "tune": lambda f, o: ["tune", f, "--out", o],
 }
 
 

@@ -13,9 +13,13 @@ from se3drake.blocks.control.nested_saturation import NestedSaturation
 from se3drake.cli.app import main as cli
 from se3drake.core.errors import EXIT_INPUT, EXIT_OK
 from se3drake.scenarios.library import scenario_file
+from se3drake.scenarios.robustness import RobustnessSpec
 from se3drake.scenarios.tracking import load_scenario, validate
+from se3drake.scenarios.tune import TuneSpec
 from se3drake.studies.tune_gains import (GainMap, free_gains, gain_values, law_conditions,
                                          linear_constraints, with_gains)
+from se3drake.studies.tune_gradient import FiniteDifferenceSensitivity
+from se3drake.studies.tune_runs import Evaluator, draw_runs
 
 F = "thesis/fig5_2_rotation_upside_down"
 QUICK = dict(samples=1, held_out=2, duration=3.0, iterations=3)
@@ -140,6 +144,23 @@ def test_the_slot_map_chains_the_derived_ratio_exactly():
         [np.eye(3), np.zeros((3, 3))]), atol=1e-8)
 
 
+def test_the_chained_gradient_is_the_cost_s_directional_derivative():
+    sc = load_scenario(scenario_file(F))
+    sc.simulation.duration = 3.0
+    gains = free_gains(sc)
+    ev = Evaluator(sc, TuneSpec(samples=0), gains, draw_runs(sc, TuneSpec(samples=0),
+                                                             RobustnessSpec()),
+                   FiniteDifferenceSensitivity)
+    g = gain_values(sc, gains)
+    J, grad, _ = ev.evaluate(g)
+    d = np.random.default_rng(1).standard_normal(len(g)) * g      # relative directions
+    eps = 1e-3
+    up = ev.evaluate(g + eps * d)[0]
+    dn = ev.evaluate(g - eps * d)[0]
+    assert grad @ d == pytest.approx((up - dn) / (2 * eps), rel=0.02)
+    assert abs(grad @ d) > 1e-3 * J
+
+
 def test_linear_conditions_are_the_law_check():
     sc = load_scenario(scenario_file(F))
     gains = free_gains(sc, ["translational.M1", "translational.M2"])
@@ -159,3 +180,22 @@ def test_linear_conditions_are_the_law_check():
             assert inside == ok, g
             agree += 1
     assert agree > 150
+
+
+def test_robustness_ranges_are_drawn_per_run_and_required(tmp_path, capsys):
+    text = (f"vehicle: {{mass: 2.0}}\ninitial: {{position: [1.0, 0.0, 0.0]}}\n"
+            "robustness: {mass_scale: [0.8, 1.2]}\n"
+            "tune: {robustness: true, samples: 1, held_out: 1, duration: 2.0, "
+            "iterations: 1, free: [tracker.KR, tracker.KOmega]}\n")
+    f = tmp_path / "robust.yaml"
+    f.write_text(text)
+    rc = cli(["tune", str(f), "--out", str(tmp_path / "o")])
+    assert rc == EXIT_OK
+    data = json.loads((tmp_path / "o" / "tune.json").read_text())
+    assert data["runs"] == 2 and data["free"] == ["tracker.KR", "tracker.KOmega"]
+    assert data["spec"]["robustness"] is True
+    g = tmp_path / "plain.yaml"
+    g.write_text("vehicle: {mass: 2.0}\ntune: {robustness: true}\n")
+    capsys.readouterr()
+    assert cli(["tune", str(g), "--out", str(tmp_path / "p")]) == EXIT_INPUT
+    assert "no robustness: ranges" in capsys.readouterr().err

@@ -29,7 +29,7 @@ from typing import Any, Dict, Optional, Sequence
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from se3drake.api.kinds import kind_of, load_any
+from se3drake.api.kinds import kind_of, kind_of_file, load_any
 from se3drake.api.results import (CompareResult, DelayMarginResult, LinearizationResult,
                                   MonteCarloResult, RobustnessResult, SimulationResult,
                                   TuneResult)
@@ -375,6 +375,9 @@ def tune(scenario, *, spec: Optional[TuneSpec] = None, free: Optional[Sequence[s
     text, source = None, None
     if scenario is None or isinstance(scenario, (str, os.PathLike)):
         path = None if scenario is None else _file(scenario)
+        kind = kind_of_file(path)
+        if kind.name != "position":
+            raise kind.not_for("tune", path)
         sc, rspec = load_robustness(path)
         file_spec = read_tune(path) if path is not None else TuneSpec()
         text = read_scenario_text(path) if path is not None else None

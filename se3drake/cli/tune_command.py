@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+from se3drake.api.kinds import kind_of_file
 from se3drake.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_STOPPED, InputError
 from se3drake.core.outputs import prepare, strict_json
 from se3drake.reports.tune_report import write_report
@@ -69,6 +70,9 @@ def settings(args, file_spec):
 
 def main(args) -> int:
     """Run the verb on parsed ``args``; returns the exit code."""
+    kind = kind_of_file(args.scenario)
+    if kind.name != "position":
+        raise kind.not_for("tune", args.scenario)
     sc, rspec = load_robustness(args.scenario)
     spec = settings(args, read_tune(args.scenario))
     free_gains(sc, spec.free)                # a bad --free name before any folder is made

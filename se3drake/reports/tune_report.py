@@ -87,7 +87,8 @@ def tuned_text(result: Dict[str, Any], source_text: Optional[str], spec: TuneSpe
         + f"; gradient: {result['integrator']}.",
         f"# Cost {_f(result['cost_before'])} -> {_f(result['cost_after'])} "
         f"(evaluation {result['chosen_evaluation']} of {len(result['evaluations'])}, "
-        f"status {result['status']}); every law's check() holds (verified by loading).",
+        f"status {result['status']}); every law's check() holds (verified: the laws "
+        "constructed with these gains).",
         "# Free gains before -> after: " + "; ".join(
             f"{k} {_f(result['gains_before'][k])} -> {_f(v)}"
             for k, v in result["gains_after"].items()),
@@ -132,9 +133,10 @@ def _eig_text(eigs, n=6) -> str:
     z = sorted((complex(a, b) for a, b in eigs), key=lambda w: -w.real)
     out = []
     for w in z:
-        if w.imag < -1e-9:
+        tiny = abs(w.imag) <= 1e-6 * max(1.0, abs(w.real))
+        if w.imag < 0 and not tiny:
             continue
-        out.append(f"{w.real:.3g}" + (f" ± {abs(w.imag):.3g}j" if abs(w.imag) > 1e-9 else ""))
+        out.append(f"{w.real:.3g}" + ("" if tiny else f" ± {abs(w.imag):.3g}j"))
     return ", ".join(out[:n]) + (" …" if len(out) > n else "")
 
 

@@ -59,6 +59,7 @@ from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
 from pydrake.solvers import MathematicalProgram, SnoptSolver, SolverOptions
 
 from se3drake.core.errors import InputError
+from se3drake.run.batch import INTEGRATORS
 from se3drake.scenarios.robustness import RobustnessSpec
 from se3drake.scenarios.tracking import Scenario, validate
 from se3drake.scenarios.tune import TuneSpec
@@ -84,8 +85,12 @@ def _run_scenario(scenario: Scenario, spec: TuneSpec) -> Scenario:
 
 def check_tunable(scenario: Scenario, spec: TuneSpec, robustness: RobustnessSpec):
     """InputError when the scenario cannot be tuned (what and why)."""
+    if scenario.simulation.integrator not in INTEGRATORS:
+        raise InputError(f"simulation.integrator is {scenario.simulation.integrator}: the "
+                         "tuner's runs are the compiled integrator's, which reproduces "
+                         f"{', '.join(INTEGRATORS)} (set simulation.integrator to it)")
     if scenario.reference is not None:
-        raise InputError("tune: the scenario tracks a reference; the tuner measures "
+        raise InputError("the scenario tracks a reference; the tuner measures "
                          "regulation to target_position (remove 'reference:')")
     if spec.robustness and not robustness.varied():
         raise InputError("tune.robustness is true but the scenario has no robustness: "
@@ -93,12 +98,12 @@ def check_tunable(scenario: Scenario, spec: TuneSpec, robustness: RobustnessSpec
     if spec.robustness:
         robustness.check(scenario)
         if robustness.turbulence is not None or robustness.gyro_bias is not None:
-            raise InputError("tune: robustness.turbulence and robustness.gyro_bias need "
+            raise InputError("robustness.turbulence and robustness.gyro_bias need "
                              "Drake's noise sources, which the compiled runs do not take; "
                              "vary mass, inertia, wind_speed or rotor drag")
     for key in ("disturbance", "sensors", "estimator"):
         if getattr(scenario, key) is not None:
-            raise InputError(f"tune: the scenario has '{key}:' (noise sources or sampled "
+            raise InputError(f"the scenario has '{key}:' (noise sources or sampled "
                              "sensors, which the compiled runs do not take)")
 
 
@@ -117,7 +122,7 @@ class Tuner:
         self.g0 = gain_values(scenario, self.gains)
         if np.any(self.g0 <= 0):
             bad = [g.name for g, v in zip(self.gains, self.g0) if v <= 0]
-            raise InputError(f"tune: the free gains must start > 0: {', '.join(bad)}")
+            raise InputError(f"the free gains must start > 0: {', '.join(bad)}")
         self.A, self.b, self.texts = linear_constraints(scenario, self.gains,
                                                       spec.min_thrust_fraction)
         self.progress, self.stream, self.callback = progress, stream, callback

@@ -10,9 +10,10 @@ computes the same numbers another way: each run is a run of the compiled integra
 step) logging every step, the cost is the trapezoidal rule over the logged steps, and
 the gradient is ``(J(p + h e_i) - J(p - h e_i)) / 2h`` per slot, ``h = step * max(1,
 |p_i|)``: 2 P + 1 runs for P slots, accurate to O(h^2) plus the integrator's error
-control, which chooses other steps for other parameters (with ``step = 1e-3`` and
-accuracy 1e-4 the gradient agrees with the exact one to a few 1e-3, measured in
-``tests/test_tune.py``).  The tuner takes the class as a parameter
+control, which chooses other steps for other parameters (on Figure 5.2's loop, 10 s runs
+at accuracy 1e-4, the gradient chained to the gains agreed with central differences of
+the cost at 1 % steps to 0.05-8 % per gain; ``tests/test_tune.py`` checks a directional
+derivative to 2 %: it agreed to 0.01-0.5 %).  The tuner takes the class as a parameter
 (:func:`se3drake.studies.tune.tune`'s ``integrator``), so switching to the exact one is
 one line.
 """

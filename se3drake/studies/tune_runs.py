@@ -132,8 +132,8 @@ class Evaluator:
                 why = ("the backend is the diagram" if runner.backend != "compiled"
                        else unsupported(loop, sc.simulation))
                 if why is not None:
-                    raise InputError(f"tune: the compiled integrator does not run this "
-                                     f"loop ({why})")
+                    raise InputError(f"the compiled integrator does not run this loop "
+                                     f"({why}), and the tuner's runs are its runs")
                 plan = loop.plan
                 plant = plan["system_names"].index("plant")
                 pidx = plan["state_index"][str(plant)]

@@ -98,6 +98,14 @@ def test_ctrl_c_returns_the_best_feasible_point_so_far():
     assert res["gains_after"] == dict(zip(res["free"], best["gains"]))
 
 
+def test_the_evaluation_limit_stops_with_the_best_point():
+    res = se3drake.tune(F, progress=False, samples=0, held_out=0, duration=2.0,
+                        iterations=5, max_evaluations=2).data
+    assert len(res["evaluations"]) == 2 and res["status"] == "stopped"
+    assert "evaluation limit" in res["solver_message"]
+    assert res["cost_after"] == min(r["cost"] for r in res["evaluations"] if r["feasible"])
+
+
 def test_a_point_over_the_torque_limit_is_never_returned():
     res = se3drake.tune(F, progress=False, samples=0, held_out=0, duration=2.0,
                         iterations=1, max_torque=1.0).data
@@ -183,7 +191,7 @@ def test_linear_conditions_are_the_law_check():
 
 
 def test_robustness_ranges_are_drawn_per_run_and_required(tmp_path, capsys):
-    text = (f"vehicle: {{mass: 2.0}}\ninitial: {{position: [1.0, 0.0, 0.0]}}\n"
+    text = ("vehicle: {mass: 2.0}\ninitial: {position: [1.0, 0.0, 0.0]}\n"
             "robustness: {mass_scale: [0.8, 1.2]}\n"
             "tune: {robustness: true, samples: 1, held_out: 1, duration: 2.0, "
             "iterations: 1, free: [tracker.KR, tracker.KOmega]}\n")

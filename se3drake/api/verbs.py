@@ -56,7 +56,6 @@ from se3drake.studies.montecarlo_comparisons import unwinding_comparison
 from se3drake.studies.robustness import run_robustness
 from se3drake.studies.stability import linearize_loop
 from se3drake.studies.tune import tune as _tune
-from se3drake.studies.tune_gradient import FiniteDifferenceSensitivity
 
 #: a loop built in Python runs this long when no duration is given (s).
 DEFAULT_LOOP_DURATION = 10.0
@@ -364,7 +363,7 @@ def robustness(scenario, samples: int, *, seed: int = 0, vary=None,
 
 def tune(scenario, *, spec: Optional[TuneSpec] = None, free: Optional[Sequence[str]] = None,
          weights: Optional[str] = None, progress: Optional[bool] = True, callback=None,
-         integrator=FiniteDifferenceSensitivity, **options) -> TuneResult:
+         integrator=None, **options) -> TuneResult:
     """Gains that minimise a cost over a set of runs inside the laws' conditions
     (``se3drake tune``, :mod:`se3drake.studies.tune`).  The settings: ``spec``, else the
     file's ``tune:`` key (defaults without one), with ``free`` (gain names),

@@ -2,7 +2,8 @@
 :mod:`se3drake.cli.tune_options`).
 
     se3drake tune SCENARIO [--free NAME ...] [--weights NAME=V,...] [--samples N]
-        [--held-out N] [--seed S] [--iterations N] [--duration T] [--workers W]
+        [--held-out N] [--seed S] [--iterations N] [--max-evaluations N] [--duration T]
+        [--workers W]
         [--robustness] [--bounds LO,HI] [--max-thrust N] [--max-torque NM]
         [--delay-margin-factor F] [--out DIR] [--force] [--debug]
 
@@ -37,7 +38,8 @@ SHOWN = ("status", "cost_before", "cost_after", "gains_before", "gains_after",
 
 #: option -> TuneSpec field, for the numeric options.
 OPTIONS = {"samples": "samples", "held_out": "held_out", "seed": "seed",
-           "iterations": "iterations", "duration": "duration", "workers": "workers",
+           "iterations": "iterations", "max_evaluations": "max_evaluations",
+           "duration": "duration", "workers": "workers",
            "max_thrust": "max_thrust", "max_torque": "max_torque",
            "delay_margin_factor": "delay_margin_factor"}
 

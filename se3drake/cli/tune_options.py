@@ -24,6 +24,8 @@ def add_parser(subparsers, common):
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     p.add_argument("--iterations", type=int, default=None,
                    help="SNOPT's major-iteration limit (default 20)")
+    p.add_argument("--max-evaluations", type=int, default=None,
+                   help="a limit on the cost's evaluations (default 3 x iterations + 2)")
     p.add_argument("--duration", type=float, default=None,
                    help="simulated time per run (default: the scenario's)")
     p.add_argument("--workers", type=int, default=None,

@@ -79,7 +79,8 @@ def tuned_text(result: Dict[str, Any], source_text: Optional[str], spec: TuneSpe
     """The tuned scenario file (module doc)."""
     sc = result["tuned_scenario"]
     head = [
-        f"# Gains tuned by `se3drake tune` from {result.get('source') or sc.name}: {result['solver']}",
+        f"# Gains tuned by `se3drake tune` from {result.get('source') or sc.name}: "
+        f"{result['solver']}",
         f"# minimising the mean cost over {result['runs']} runs of {result['duration_s']:g} s "
         f"(the scenario's start and {result['runs'] - 1} random attitudes, seed "
         f"{spec.seed}{', robustness ranges drawn' if spec.robustness else ''}),",

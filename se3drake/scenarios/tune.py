@@ -54,6 +54,8 @@ class TuneSpec:
             file's ``robustness:`` ranges.
         duration: simulated time of a run (s; None: the scenario's).
         iterations: the optimiser's major-iteration limit.
+        max_evaluations: a limit on the cost's evaluations (each is every run; SNOPT's
+            line searches take several per iteration); None: 3 x ``iterations`` + 2.
         bounds: every free gain stays within [lo, hi] times its initial value.
         max_thrust: thrust limit (N): the bound the law's saturations put on |T_d| must
             stay below it (None: no limit).
@@ -78,12 +80,17 @@ class TuneSpec:
     robustness: bool = False
     duration: Optional[float] = None
     iterations: int = 20
+    max_evaluations: Optional[int] = None
     bounds: list[float] = dataclasses.field(default_factory=lambda: [0.2, 5.0])
     max_thrust: Optional[float] = None
     max_torque: Optional[float] = None
     delay_margin_factor: float = 2.0
     min_thrust_fraction: float = 0.1
     workers: int = 1
+
+    def evaluation_limit(self) -> int:
+        return (3 * self.iterations + 2) if self.max_evaluations is None \
+            else self.max_evaluations
 
     def weights(self) -> Dict[str, float]:
         return {k: float(getattr(self, k)) for k in WEIGHTS}
@@ -99,6 +106,9 @@ class TuneSpec:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise InputError(f"tune.{k} must be an integer >= {lo}, got {v!r}")
+        m = self.max_evaluations
+        if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
+            raise InputError(f"tune.max_evaluations must be an integer >= 1, got {m!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"tune.seed must be an integer >= 0, got {self.seed!r}")
         if self.duration is not None:

@@ -31,11 +31,14 @@ The optimiser
     which IPOPT would approximate anyway with its limited-memory option), takes few
     evaluations per iteration (the cost of an evaluation is the runs), keeps every
     iterate inside the linear constraints and bounds, and stops on a major-iteration
-    limit (``tune.iterations``).  The variables are the gains over their initial values
+    limit (``tune.iterations``) or an evaluation limit (``tune.max_evaluations``).  The
+    variables are the gains over their initial values
     (y = g / g0, all of order 1); the cost is over the initial cost.  The gradient is
-    the sensitivity integrator's (the class passed as ``integrator``: by default the
-    central-difference stand-in :class:`~se3drake.studies.tune_gradient.FiniteDifferenceSensitivity`;
-    the exact forward sensitivities of ``se3drake.run.sensitivity`` when merged).
+    the sensitivity integrator's (the class passed as ``integrator``; by default
+    :data:`se3drake.studies.tune_runs.DEFAULT_INTEGRATOR`, the central-difference
+    stand-in :class:`~se3drake.studies.tune_gradient.FiniteDifferenceSensitivity` until
+    the exact forward sensitivities of ``se3drake.run.sensitivity`` are merged: one
+    import line there).
 
 Progress and Ctrl-C
     Every evaluation of the cost prints one line on stderr (``tune: evaluation k:
@@ -67,8 +70,12 @@ from se3drake.studies.delay_margin import max_stable_delay
 from se3drake.studies.stability import linearize_scenario
 from se3drake.studies.tune_gains import (free_gains, gain_values, linear_constraints,
                                          thrust_bound, with_gains)
-from se3drake.studies.tune_gradient import FiniteDifferenceSensitivity
-from se3drake.studies.tune_runs import FAILED_COST, Evaluator, ParallelEvaluator, draw_runs
+from se3drake.studies.tune_runs import (DEFAULT_INTEGRATOR, FAILED_COST, Evaluator,
+                                        ParallelEvaluator, draw_runs)
+
+class _EvaluationLimit(Exception):
+    """Raised in the cost when ``tune.max_evaluations`` is reached (SNOPT stops)."""
+
 
 #: a constraint within this (relative) of its bound is reported active.
 ACTIVE_TOL = 1e-3
@@ -111,7 +118,7 @@ class Tuner:
     """One tuning (module doc); :meth:`solve` returns the result dict."""
 
     def __init__(self, scenario: Scenario, spec: TuneSpec, robustness: RobustnessSpec,
-                 integrator=FiniteDifferenceSensitivity, progress: Optional[bool] = True,
+                 integrator=None, progress: Optional[bool] = True,
                  stream=None, callback: Optional[Callable[[Dict[str, Any]], None]] = None):
         self.t0 = time.perf_counter()
         self.scenario, self.spec, self.robustness = scenario, spec.check(), robustness
@@ -128,6 +135,7 @@ class Tuner:
         self.progress, self.stream, self.callback = progress, stream, callback
         self.runs = draw_runs(self.run_sc, spec, robustness)
         self.held = draw_runs(self.run_sc, spec, robustness, held_out=True)
+        integrator = DEFAULT_INTEGRATOR if integrator is None else integrator
         self.integrator_name = f"{integrator.__module__}.{integrator.__name__}"
         # the held-out runs, in this process (also checks that the loop can run here)
         self.held_out = Evaluator(self.run_sc, spec, self.gains, self.held, integrator) \
@@ -137,6 +145,7 @@ class Tuner:
         self.evaluations: List[Dict[str, Any]] = []
         self.J0: Optional[float] = None
         self.interrupted = False
+        self.limited = False
         self.build_s = time.perf_counter() - self.t0
 
     # -- feasibility ----------------------------------------------------------------------
@@ -181,6 +190,9 @@ class Tuner:
 
     # -- the cost as SNOPT sees it -------------------------------------------------------
     def _cost(self, y_ad):
+        if len(self.evaluations) >= self.spec.evaluation_limit():
+            self.limited = True
+            raise _EvaluationLimit(f"{len(self.evaluations)} evaluations")
         y = np.asarray(ExtractValue(y_ad), dtype=float).reshape(-1)
         dy = ExtractGradient(y_ad)
         g = self.g0 * y
@@ -278,11 +290,15 @@ class Tuner:
             info = res.get_solver_details().info
             message = f"SNOPT info {info}"
             status = "converged" if res.is_success() else "stopped"
-        except (RuntimeError, KeyboardInterrupt) as e:
-            if not self.interrupted:
+        except (RuntimeError, KeyboardInterrupt, _EvaluationLimit) as e:
+            if self.interrupted:
+                status, message = "interrupted", f"stopped by Ctrl-C ({type(e).__name__})"
+            elif self.limited:
+                status, message = "stopped", (f"the evaluation limit "
+                                              f"({self.spec.evaluation_limit()}) was reached")
+            else:
                 self.evaluator.close(now=True)
                 raise
-            status, message = "interrupted", f"stopped by Ctrl-C ({type(e).__name__})"
         return self._result(status, message, time.perf_counter() - t_solve)
 
     def close(self):
@@ -390,7 +406,7 @@ def _summary(recs) -> Dict[str, Any]:
 
 
 def tune(scenario: Scenario, spec: Optional[TuneSpec] = None, *,
-         robustness: Optional[RobustnessSpec] = None, integrator=FiniteDifferenceSensitivity,
+         robustness: Optional[RobustnessSpec] = None, integrator=None,
          progress: Optional[bool] = True, stream=None, callback=None,
          compare: bool = True) -> Dict[str, Any]:
     """Tune the scenario's gains (module doc); the result dict (``gains_before``,

@@ -90,7 +90,8 @@ def _expand(scenario: Scenario, stage: str, field: str) -> List[Gain]:
 
 def default_free(scenario: Scenario) -> List[str]:
     """Every gain of the translational stage and the tracker (module doc)."""
-    return [f"{st}.{f}" for st in ("translational", "tracker") for f in _fields(scenario, st, False)]
+    return [f"{st}.{f}" for st in ("translational", "tracker")
+            for f in _fields(scenario, st, False)]
 
 
 def free_gains(scenario: Scenario, names: Optional[Sequence[str]] = None) -> List[Gain]:

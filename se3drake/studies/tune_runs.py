@@ -42,7 +42,9 @@ from se3drake.studies.montecarlo_runner import initial_condition
 from se3drake.studies.montecarlo_sampling import draw_initial_conditions, goal_point
 from se3drake.studies.robustness import RobustnessSetup
 from se3drake.studies.tune_gains import Gain, GainMap, generic
-from se3drake.studies.tune_gradient import CostTerm
+# The one line to change when the exact sensitivities are merged:
+#   from se3drake.run.sensitivity import CostTerm, SensitivityIntegrator as DEFAULT_INTEGRATOR
+from se3drake.studies.tune_gradient import CostTerm, FiniteDifferenceSensitivity as DEFAULT_INTEGRATOR  # noqa: E501
 from se3drake.studies.workers import ignore_sigint, stop_pool
 
 #: the cost of a run that did not complete (diverged, raised): the optimiser backs off.
@@ -99,11 +101,13 @@ class Evaluator:
         spec: the tuning's settings.
         gains: the free gains.
         runs: (scenario, initial-condition dict) per run (:func:`draw_runs`).
-        integrator: the sensitivity class (``(loop, simulation, parameters, cost)``).
+        integrator: the sensitivity class (``(loop, simulation, parameters, cost)``;
+            None: :data:`DEFAULT_INTEGRATOR`).
     """
 
     def __init__(self, scenario: Scenario, spec: TuneSpec, gains: Sequence[Gain],
-                 runs: Sequence[Tuple[Scenario, Dict[str, Any]]], integrator):
+                 runs: Sequence[Tuple[Scenario, Dict[str, Any]]], integrator=None):
+        integrator = DEFAULT_INTEGRATOR if integrator is None else integrator
         self.scenario, self.spec, self.gains = scenario, spec, list(gains)
         self.duration = float(scenario.simulation.duration)
         self.map = GainMap(scenario, self.gains)

@@ -18,7 +18,6 @@ from se3drake.scenarios.tracking import load_scenario, validate
 from se3drake.scenarios.tune import TuneSpec
 from se3drake.studies.tune_gains import (GainMap, free_gains, gain_values, law_conditions,
                                          linear_constraints, with_gains)
-from se3drake.studies.tune_gradient import FiniteDifferenceSensitivity
 from se3drake.studies.tune_runs import Evaluator, draw_runs
 
 F = "thesis/fig5_2_rotation_upside_down"
@@ -57,9 +56,11 @@ def test_cost_falls_on_the_tuning_and_on_held_out_runs(tuned):
     before, after = comp["before"]["held_out_runs"], comp["after"]["held_out_runs"]
     assert before["runs"] == after["runs"] == QUICK["held_out"]
     assert after["mean_cost"] < before["mean_cost"]
-    # the tuning runs' cost measured again from the logs is the tuner's cost at the start
+    # the tuning runs' cost measured again from the logs is the tuner's cost at the start:
+    # the tuner integrates it beside the state (the RK3 tableau), the measure by the
+    # trapezoid rule on the every-step log, so they agree to the integration error
     assert comp["before"]["tuning_runs"]["mean_cost"] == pytest.approx(d["cost_before"],
-                                                                        rel=1e-9)
+                                                                        rel=1e-3)
     assert comp["after"]["verdict"] == "asymptotically stable"
     assert all(z[0] < 0 for z in comp["after"]["eigenvalues"])
 
@@ -153,19 +154,23 @@ def test_the_slot_map_chains_the_derived_ratio_exactly():
 
 
 def test_the_chained_gradient_is_the_cost_s_directional_derivative():
+    """The exact forward sensitivities (se3drake.run.sensitivity) chained through the
+    gains -> slots map are the derivative of the mean cost along a random direction of
+    the gains (central differences of the cost at a tight accuracy, so that the
+    adaptive steps' change with the gains is below the difference's own error)."""
     sc = load_scenario(scenario_file(F))
     sc.simulation.duration = 3.0
+    sc.simulation.accuracy = 1e-9
     gains = free_gains(sc)
     ev = Evaluator(sc, TuneSpec(samples=0), gains, draw_runs(sc, TuneSpec(samples=0),
-                                                             RobustnessSpec()),
-                   FiniteDifferenceSensitivity)
+                                                             RobustnessSpec()))
     g = gain_values(sc, gains)
     J, grad, _ = ev.evaluate(g)
     d = np.random.default_rng(1).standard_normal(len(g)) * g      # relative directions
-    eps = 1e-3
+    eps = 1e-4
     up = ev.evaluate(g + eps * d)[0]
     dn = ev.evaluate(g - eps * d)[0]
-    assert grad @ d == pytest.approx((up - dn) / (2 * eps), rel=0.02)
+    assert grad @ d == pytest.approx((up - dn) / (2 * eps), rel=1e-4)
     assert abs(grad @ d) > 1e-3 * J
 
 

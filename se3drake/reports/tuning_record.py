@@ -40,12 +40,11 @@ def record_markdown(study: Dict[str, Any]) -> str:
              "returned point is checked by constructing the laws with it. "
              f"Before/after are measured on {s['held_out']} held-out random initial "
              "states (another seed) the tuner did not see.", "",
-             "**The gradient here is the central-difference stand-in** "
-             "(`se3drake.studies.tune_gradient.FiniteDifferenceSensitivity`: 2 P + 1 "
-             "compiled runs per run and evaluation for P parameter slots), so the tunings "
-             f"are small ({s['iterations']} SNOPT major iterations at most, "
-             f"{s['workers']} worker(s)); this record is regenerated once the exact "
-             "forward sensitivities (issue 23, item 2) are merged.", ""]
+             "The gradient is exact: forward sensitivities of the same generated program "
+             "as the compiled loop, integrated beside the state in C "
+             "(`se3drake.run.sensitivity`), one run per initial state for every gain at "
+             f"once; at most {s['iterations']} SNOPT major iterations, "
+             f"{s['workers']} worker(s).", ""]
     lines += ["| loop | case | evaluations | cost (tuning runs) | held-out cost | held-out "
               "settled | held-out mean settling (s) | held-out largest error (m) | "
               "held-out effort | spectral abscissa (1/s) | wall (s) |",

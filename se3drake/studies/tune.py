@@ -35,10 +35,10 @@ The optimiser
     variables are the gains over their initial values
     (y = g / g0, all of order 1); the cost is over the initial cost.  The gradient is
     the sensitivity integrator's (the class passed as ``integrator``; by default
-    :data:`se3drake.studies.tune_runs.DEFAULT_INTEGRATOR`, the central-difference
-    stand-in :class:`~se3drake.studies.tune_gradient.FiniteDifferenceSensitivity` until
-    the exact forward sensitivities of ``se3drake.run.sensitivity`` are merged: one
-    import line there).
+    :data:`se3drake.studies.tune_runs.DEFAULT_INTEGRATOR`, the exact forward
+    sensitivities of :class:`se3drake.run.sensitivity.SensitivityIntegrator`: the
+    tangent of the same generated program as the compiled loop, integrated beside the
+    state in C, one run per initial state and plant for every gain at once).
 
 Progress and Ctrl-C
     Every evaluation of the cost prints one line on stderr (``tune: evaluation k:

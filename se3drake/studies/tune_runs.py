@@ -11,8 +11,9 @@ seed.
 :class:`Evaluator` holds, per loop structure among its runs, the compiled loop of the
 *generic* scenario (:func:`se3drake.studies.tune_gains.generic`) built by
 :class:`~se3drake.run.simulate.LoopRunner` (cached on disk like every compiled loop), a
-sensitivity integrator on it (the class given: the exact one of
-``se3drake.run.sensitivity`` or the stand-in of :mod:`se3drake.studies.tune_gradient`)
+sensitivity integrator on it (by default the exact one,
+:class:`se3drake.run.sensitivity.SensitivityIntegrator`; a class of the same signature
+may be passed)
 and each run's initial state and parameter vector.  :meth:`Evaluator.evaluate` gives the
 mean cost and its gradient with respect to the free gains (the slots' gradient chained
 through :class:`~se3drake.studies.tune_gains.GainMap`'s Jacobian);
@@ -43,8 +44,7 @@ from se3drake.studies.montecarlo_sampling import draw_initial_conditions, goal_p
 from se3drake.studies.robustness import RobustnessSetup
 from se3drake.studies.tune_gains import Gain, GainMap, generic
 # The one line to change when the exact sensitivities are merged:
-#   from se3drake.run.sensitivity import CostTerm, SensitivityIntegrator as DEFAULT_INTEGRATOR
-from se3drake.studies.tune_gradient import CostTerm, FiniteDifferenceSensitivity as DEFAULT_INTEGRATOR  # noqa: E501
+from se3drake.run.sensitivity import CostTerm, SensitivityIntegrator as DEFAULT_INTEGRATOR
 from se3drake.studies.workers import ignore_sigint, stop_pool
 
 #: the cost of a run that did not complete (diverged, raised): the optimiser backs off.

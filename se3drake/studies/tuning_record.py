@@ -31,15 +31,14 @@ from se3drake.scenarios.tune import TuneSpec
 from se3drake.studies.design_check import design_report, design_warning
 from se3drake.studies.tune import tune
 
-#: the settings of the record (small: the gradient is the central-difference stand-in
-#: until the exact sensitivities are merged).
-SETTINGS = {"samples": 7, "held_out": 16, "iterations": 8, "workers": 2}
+#: the settings of the record: 64 tuning runs (the start and 63 random attitudes), 16
+#: held-out runs, at most 10 SNOPT major iterations, 2 workers.
+SETTINGS = {"samples": 63, "held_out": 16, "iterations": 10, "workers": 2}
 QUICK = {"samples": 1, "held_out": 2, "iterations": 2, "workers": 1, "duration": 3.0}
 
 
 def thesis_loop():
     sc = load_scenario(scenario_file("thesis/fig5_2_rotation_upside_down"))
-    sc.simulation.duration = 10.0
     return sc, "Figure 5.2's loop (Table 5.1's vehicle, the thesis's gains)", None
 
 

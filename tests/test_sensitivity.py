@@ -411,3 +411,40 @@ def test_the_loops_tangent_is_the_derivative_of_its_derivatives():
         fd, Ld, _, _ = si.tangent(0.3, x - h * S[:, j], S, down)
         np.testing.assert_allclose(dS[:, j], (fu - fd) / (2 * h), rtol=1e-6, atol=1e-6)
         assert dL[j] == pytest.approx((Lu - Ld) / (2 * h), rel=1e-6)
+
+
+def test_receding_term_charges_only_a_growing_distance():
+    """CostTerm(receding=...): the integrand max(0, e . v)^2 with e the position error and
+    v its rate; its value is the every-step log's integral of that (trapezoid, to the
+    integration error), zero for a run that only approaches, and its gradient the
+    central difference of the cost (accuracy 1e-9)."""
+    sc = _scenario("thesis/fig5_2_rotation_upside_down", accuracy=1e-9)
+    runner = LoopRunner(sc, "compiled")
+    loop = runner.loop
+    x0 = CompiledStepper(runner, sc.simulation).initial_state(sc)
+    xbar = tuple(float(a) for a in sc.target_position)
+    term = CostTerm("state", (0, 1, 2), xbar, 1.0, 0, receding=(3, 4, 5))
+    names = ["tracker.stabilizer.KOmega", "translational.law.M1[0]"]
+    res = SensitivityIntegrator(loop, sc.simulation, names, [term]).run(x0, 4.0)
+    log = batch.CompiledIntegrator(loop, sc.simulation, runner.loggers).run(x0, [4.0])
+    t, S = log.logs["state"]
+    f = np.maximum(0.0, np.sum((S[:, 0:3] - xbar) * S[:, 3:6], axis=1)) ** 2
+    assert res.cost > 0 and res.cost == pytest.approx(float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t))), rel=1e-3)
+    # a vehicle at rest at the target, upright: nothing recedes, the cost is 0
+    still = SensitivityIntegrator(loop, sc.simulation, names, [term])
+    x_rest = x0.copy()
+    x_rest[0:6] = list(xbar) + [0.0, 0.0, 0.0]
+    x_rest[6:15] = np.eye(3).ravel()
+    x_rest[15:18] = 0.0
+    assert still.run(x_rest, 1.0).cost == pytest.approx(0.0, abs=1e-20)
+    base = loop.system.parameter_vector()
+    for k, name in enumerate(names):
+        slot = slot_index(loop.plan, name)
+        h = 1e-5 * abs(base[slot])
+        costs = []
+        for s in (h, -h):
+            p = base.copy()
+            p[slot] += s
+            costs.append(SensitivityIntegrator(loop, sc.simulation, names, [term])
+                         .run(x0, 4.0, p).cost)
+        assert res.gradient[k] == pytest.approx((costs[0] - costs[1]) / (2 * h), rel=1e-5)

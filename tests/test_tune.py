@@ -212,3 +212,23 @@ def test_robustness_ranges_are_drawn_per_run_and_required(tmp_path, capsys):
     capsys.readouterr()
     assert cli(["tune", str(g), "--out", str(tmp_path / "p")]) == EXIT_INPUT
     assert "no robustness: ranges" in capsys.readouterr().err
+
+
+def test_the_overshoot_weight_charges_a_receding_distance():
+    """--weights overshoot=W adds W/T int max(0, e . v)^2 dt: the position error against
+    the velocity, each from the loop's plant state; a run that overshoots (Figure 5.2's
+    upside-down recovery swings past the target: its measured overshoot is positive)
+    pays a positive cost for it."""
+    from se3drake.scenarios.tune import parse_weights
+    from se3drake.studies.tune_runs import cost_terms
+    sc = load_scenario(scenario_file(F))
+    spec = parse_weights("position=0,thrust=0,torque=0,overshoot=2", TuneSpec(samples=0))
+    terms = cost_terms(sc, spec, 10.0, list(range(18)))
+    assert len(terms) == 1 and terms[0].receding == (3, 4, 5)
+    assert terms[0].indices == (0, 1, 2) and terms[0].weight == pytest.approx(0.2)
+    sc.simulation.duration = 6.0
+    gains = free_gains(sc, ["tracker.KR"])
+    ev = Evaluator(sc, spec, gains, draw_runs(sc, spec, RobustnessSpec()))
+    J, grad, _ = ev.evaluate(gain_values(sc, gains))
+    rec = ev.measure(gain_values(sc, gains))[0]
+    assert rec["overshoot_m"] > 0.01 and J > 0 and np.isfinite(grad).all()

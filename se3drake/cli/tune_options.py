@@ -16,7 +16,7 @@ def add_parser(subparsers, common):
                    "translational.M2[2], tracker.KR, ... (default: every gain of the "
                    "translational stage and the tracker)")
     p.add_argument("--weights", default=None, metavar="NAME=V,...",
-                   help="the cost's weights: position, thrust, torque, settling")
+                   help="the cost's weights: position, thrust, torque, settling, overshoot")
     p.add_argument("--samples", type=int, default=None, help="random initial states "
                    "besides the scenario's (default: tune.samples, 8)")
     p.add_argument("--held-out", type=int, default=None,

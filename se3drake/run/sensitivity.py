@@ -68,12 +68,21 @@ class CostTerm:
     ``"block.port"`` (an output the loop exposes, e.g. ``"tracker.control"``);
     ``indices``: entries of that vector (empty: all); ``reference``: a constant of the
     same length (empty: zeros); ``time_power`` 0 or 1 (1: time-weighted, a smooth
-    settling-time term)."""
+    settling-time term).
+
+    ``receding``: the entries of the same source holding dy/dt (for the position, the
+    velocity's state entries), one per index.  Given, the integrand is instead
+    ``t**time_power * max(0, (y - r) . dy/dt)**2``: the squared rate at which
+    ``|y - r|^2 / 2`` grows, zero while y approaches r.  Regulating to a constant r, a
+    response that passes r and swings back (an overshoot) or drifts away pays; a
+    monotone approach does not (the smooth overshoot term of ``se3drake tune``; C^1,
+    its derivative ``2 max(0, s) ds``)."""
     source: str
     indices: Tuple[int, ...] = ()
     reference: Tuple[float, ...] = ()
     weight: float = 1.0
     time_power: int = 0
+    receding: Tuple[int, ...] = ()
 
 
 @dataclass
@@ -185,22 +194,25 @@ def slot_jacobian(vector_of: Callable[[np.ndarray], np.ndarray], gains,
     return np.stack(columns, axis=1) if columns else np.zeros((0, 0))
 
 
+def _source_nodes(prog, plan, term: CostTerm) -> List[int]:
+    """The program nodes of a cost term's whole source vector."""
+    if term.source == "state":
+        return [prog._intern[("in", 1 + i)] for i in range(int(plan["num_states"]))]
+    out = next((o for o in plan["outputs"] if o["name"] == term.source), None)
+    if out is None:
+        names = ", ".join(["state"] + [o["name"] for o in plan["outputs"]])
+        raise ValueError(f"sensitivities: cost term source {term.source!r} is not the "
+                         f"state or an output of the compiled loop ({names}; build the "
+                         "loop with the output exposed)")
+    roots = {f[0]: f[1] for f in plan["program"]["functions"]}
+    return list(roots[out["function"]])
+
+
 def _term_nodes(prog, plan, term: CostTerm) -> Tuple[List[int], str]:
     """The program nodes of a cost term's vector y, and its label for messages."""
     if not isinstance(term, CostTerm):
         raise TypeError(f"sensitivities: a cost term must be a CostTerm, got {term!r}")
-    n = int(plan["num_states"])
-    if term.source == "state":
-        nodes = [prog._intern[("in", 1 + i)] for i in range(n)]
-    else:
-        out = next((o for o in plan["outputs"] if o["name"] == term.source), None)
-        if out is None:
-            names = ", ".join(["state"] + [o["name"] for o in plan["outputs"]])
-            raise ValueError(f"sensitivities: cost term source {term.source!r} is not the "
-                             f"state or an output of the compiled loop ({names}; build the "
-                             "loop with the output exposed)")
-        roots = {f[0]: f[1] for f in plan["program"]["functions"]}
-        nodes = list(roots[out["function"]])
+    nodes = all_nodes = _source_nodes(prog, plan, term)
     idx = list(term.indices) if term.indices else list(range(len(nodes)))
     bad = [i for i in idx if not 0 <= int(i) < len(nodes)]
     if bad:
@@ -216,7 +228,19 @@ def _term_nodes(prog, plan, term: CostTerm) -> Tuple[List[int], str]:
     if not math.isfinite(float(term.weight)):
         raise ValueError(f"sensitivities: cost term {term.source!r}: the weight must be "
                          f"finite, got {term.weight!r}")
+    if term.receding:
+        rate = list(term.receding)
+        if len(rate) != len(idx) or not all(0 <= int(i) < len(all_nodes) for i in rate):
+            raise ValueError(f"sensitivities: cost term {term.source!r}: receding must be "
+                             f"{len(idx)} indices of the same vector (size {len(all_nodes)}),"
+                             f" got {list(term.receding)}")
     return [nodes[int(i)] for i in idx], ref
+
+
+def _rate_nodes(prog, plan, term: CostTerm) -> List[int]:
+    """The nodes of a receding term's dy/dt entries (``term.receding``)."""
+    nodes = _source_nodes(prog, plan, term)
+    return [nodes[int(i)] for i in term.receding]
 
 
 def cost_node(prog, plan, cost: Sequence[CostTerm]) -> int:
@@ -225,12 +249,18 @@ def cost_node(prog, plan, cost: Sequence[CostTerm]) -> int:
     terms = []
     for term in cost:
         nodes, ref = _term_nodes(prog, plan, term)
-        squares = []
-        for node, r in zip(nodes, ref):
-            d = node if float(r) == 0.0 else prog.operation("add", prog.constant(-float(r)),
-                                                            node)
-            squares.append(prog.operation("mul", d, d))
-        s = squares[0] if len(squares) == 1 else prog.operation("add", *squares)
+        errors = [node if float(r) == 0.0 else
+                  prog.operation("add", prog.constant(-float(r)), node)
+                  for node, r in zip(nodes, ref)]
+        if term.receding:            # max(0, (y - r) . dy/dt)^2
+            products = [prog.operation("mul", d, v)
+                        for d, v in zip(errors, _rate_nodes(prog, plan, term))]
+            dot = products[0] if len(products) == 1 else prog.operation("add", *products)
+            grow = prog.operation("fmax", prog.constant(0.0), dot)
+            s = prog.operation("mul", grow, grow)
+        else:
+            squares = [prog.operation("mul", d, d) for d in errors]
+            s = squares[0] if len(squares) == 1 else prog.operation("add", *squares)
         factors = [prog.constant(float(term.weight))]
         if term.time_power == 1:
             factors.append(prog._intern[("in", 0)])

@@ -11,10 +11,13 @@ The cost of one run (every term an integral over the run, ``e = x - xbar`` the p
 error, ``u1`` the thrust, ``tau`` the torque, ``m g`` the controller's hover thrust)::
 
     J = position * int |e|^2 dt + thrust * int (u1 - m g)^2 dt + torque * int |tau|^2 dt
-        + settling * int t |e|^2 dt
+        + settling * int t |e|^2 dt + overshoot * int max(0, e . v)^2 dt
 
 averaged over the runs.  ``settling`` weights late errors more (a smooth stand-in for
-the settling time, the ITSE criterion).
+the settling time, the ITSE criterion).  ``overshoot`` charges the rate at which the
+distance to the target grows (``e . v = d(|e|^2/2)/dt``, zero while the vehicle
+approaches): a response that passes the target and swings back pays, a monotone
+approach does not (a smooth stand-in for the overshoot; C^1 in the state).
 """
 
 import dataclasses
@@ -32,7 +35,7 @@ from se3drake.scenarios.validation import read_scenario_text
 
 
 #: the cost's weights (:class:`TuneSpec` fields, ``--weights`` names).
-WEIGHTS = ("position", "thrust", "torque", "settling")
+WEIGHTS = ("position", "thrust", "torque", "settling", "overshoot")
 
 
 @dataclass
@@ -43,8 +46,8 @@ class TuneSpec:
         free: the gains tuned, ``stage.field`` (``translational.K1``,
             ``tracker.KR``; ``stage.field[i]`` one axis); None: every gain of the
             translational stage and the tracker (:func:`se3drake.studies.tune_gains.default_free`).
-        position, thrust, torque, settling: the cost's weights (module doc), >= 0, not
-            all zero.
+        position, thrust, torque, settling, overshoot: the cost's weights (module doc),
+            >= 0, not all zero.
         samples: random initial attitudes (and positions, velocities, rates) of the
             Monte Carlo sampler the tuner runs besides the scenario's own initial state.
         held_out: more random samples, from another seed, the tuner never sees: the
@@ -74,6 +77,7 @@ class TuneSpec:
     thrust: float = 0.01
     torque: float = 0.001
     settling: float = 0.0
+    overshoot: float = 0.0
     samples: int = 8
     held_out: int = 8
     seed: int = 0
@@ -100,7 +104,7 @@ class TuneSpec:
         for k in WEIGHTS:
             _number(k, getattr(self, k), lo=0.0)
         if not any(getattr(self, k) > 0 for k in WEIGHTS):
-            raise InputError("tune: every weight is 0 (position, thrust, torque, settling): "
+            raise InputError(f"tune: every weight is 0 ({', '.join(WEIGHTS)}): "
                              "there is nothing to minimise")
         for k, lo in (("samples", 0), ("held_out", 0), ("iterations", 1), ("workers", 1)):
             v = getattr(self, k)

@@ -90,6 +90,10 @@ def cost_terms(scenario: Scenario, spec: TuneSpec, duration: float, plant_index
                               w["torque"] / duration, 0))
     if w["settling"] > 0:
         terms.append(CostTerm("state", pos, xbar, w["settling"] / duration ** 2, 1))
+    if w["overshoot"] > 0:           # max(0, e . v)^2: the distance to the target growing
+        vel = tuple(int(i) for i in plant_index[3:6])
+        terms.append(CostTerm("state", pos, xbar, w["overshoot"] / duration, 0,
+                              receding=vel))
     return terms
 
 
@@ -215,14 +219,19 @@ def _numbers(res, terms, index) -> Dict[str, Any]:
                            "steps": int(res.steps)}
     if res.code != COMPLETED or len(t) < 2:
         rec.update(cost=None, settling_time_s=None, max_error_m=None, effort=None,
-                   max_thrust_N=None, max_torque_Nm=None, final_error_m=None)
+                   max_thrust_N=None, max_torque_Nm=None, final_error_m=None,
+                   overshoot_m=None)
         return rec
     cost = 0.0
     pos = next((tm for tm in terms if tm.source == "state"), None)
     for tm in terms:
         data = S if tm.source == "state" else U
         e = data[:, list(tm.indices)] - np.asarray(tm.reference)
-        f = np.sum(e * e, axis=1) * (t ** tm.time_power if tm.time_power else 1.0)
+        if tm.receding:              # max(0, e . de/dt)^2 (CostTerm.receding)
+            f = np.maximum(0.0, np.sum(e * data[:, list(tm.receding)], axis=1)) ** 2
+        else:
+            f = np.sum(e * e, axis=1)
+        f = f * (t ** tm.time_power if tm.time_power else 1.0)
         cost += tm.weight * float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)))
     xbar = np.asarray(pos.reference if pos is not None else (0.0, 0.0, 0.0))
     dist = np.linalg.norm(S[:, 0:3] - xbar, axis=1)
@@ -231,6 +240,9 @@ def _numbers(res, terms, index) -> Dict[str, Any]:
     eff = du ** 2 + np.sum(U[:, 1:4] ** 2, axis=1)
     rec.update(cost=cost, settling_time_s=settling_time(t, dist, SETTLING_RADIUS),
                max_error_m=float(dist.max()), final_error_m=float(dist[-1]),
+               # the largest rise of the distance above its running minimum: how far
+               # the vehicle swings back out after coming closest (an overshoot)
+               overshoot_m=float(np.max(dist - np.minimum.accumulate(dist))),
                effort=float(np.sum(0.5 * (eff[1:] + eff[:-1]) * np.diff(t))),
                max_thrust_N=float(np.max(np.abs(U[:, 0]))),
                max_torque_Nm=float(np.max(np.linalg.norm(U[:, 1:4], axis=1))))

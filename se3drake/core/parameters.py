@@ -50,6 +50,11 @@ from typing import Any, Dict, Mapping
 import numpy as np
 
 
+#: the name of a Drake leaf's numeric parameter group i (a run-time parameter too: a
+#: ``ConstantVectorSource``'s value, :mod:`se3drake.run.compiled_params`).
+NUMERIC = "numeric_parameter[{}]"
+
+
 def structural(value: float) -> bool:
     """An entry of a parameter that stays a constant of the generated code: 0 (either
     sign), 1, or not finite (module doc)."""
@@ -58,7 +63,13 @@ def structural(value: float) -> bool:
 
 def float_values(obj, names) -> Dict[str, np.ndarray]:
     """{name: float array} of attributes ``names`` of ``obj`` (a scalar as a 0-d array)."""
-    return {n: np.array(getattr(obj, n), dtype=float) for n in names}
+    return as_floats({n: getattr(obj, n) for n in names})
+
+
+def as_floats(values: Mapping[str, Any]) -> Dict[str, np.ndarray]:
+    """{name: float array} of ``values`` (a scalar as a 0-d array): a block's run-time
+    parameters as :func:`float_values` gives them, from the values themselves."""
+    return {n: np.array(v, dtype=float) for n, v in values.items()}
 
 
 def scalar_or_array(value):

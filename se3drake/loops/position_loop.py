@@ -36,6 +36,7 @@ numbers (a Drake ``Demultiplexer``, ``reference_split``) to the extraction's
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any, Dict, Optional
 
 import numpy as np
@@ -48,16 +49,18 @@ from se3drake.blocks.control.systems import (
     AttitudeExtractor,
     AttitudeTracker,
     TranslationalController,
+    tracker_parameters,
+    translational_parameters,
 )
 from se3drake.blocks.environment.disturbances import add_disturbance
-from se3drake.blocks.environment.drag import add_drag
-from se3drake.blocks.environment.wind import add_wind
+from se3drake.blocks.environment.drag import add_drag, drag_parameters
+from se3drake.blocks.environment.wind import add_wind, wind_parameters
 from se3drake.blocks.estimation.complementary_filter import (
     ComplementaryFilter,
     ComplementaryFilterSystem,
     MeasuredState,
 )
-from se3drake.blocks.estimation.sensors import add_sensors, seed_random_sources
+from se3drake.blocks.estimation.sensors import add_sensors, seed_random_sources, sensor_parameters
 from se3drake.blocks.sample_and_hold import add_channel_delay
 from se3drake.blocks.vehicle.actuator import (
     CONTROL_NAMES,
@@ -67,6 +70,7 @@ from se3drake.blocks.vehicle.actuator import (
     connect_actuator,
     hover_control,
 )
+from se3drake.blocks.vehicle.vehicle_plant import plant_parameters
 
 
 @dataclass
@@ -123,8 +127,6 @@ def _wrap(stage, kind, plant, target_position, target_input=False, thrust_law=No
 def _controller_model(plant, model):
     """(mass, gravity, inertia, drag) the stages use: ``model``'s where given, else the
     plant's (the drag model: ``model.drag`` or none, the translational jet without drag)."""
-    from types import SimpleNamespace
-
     def pick(name):
         v = None if model is None else getattr(model, name, None)
         return getattr(plant, name) if v is None else v
@@ -423,3 +425,42 @@ def hover_command(model, plant):
     s0 = np.asarray(model.equilibrium_state(u0), dtype=float)
     veh = VehicleSignals(np.zeros(3), np.zeros(3), np.eye(3), np.zeros(3))
     return np.asarray(model.allocate(u0, s0, veh)[0], dtype=float)
+
+
+def position_loop_parameters(vehicle, translational, extraction, tracker, *,
+                             target_position=(0.0, 0.0, 0.0), estimator=None, sensors=None,
+                             wind=None, drag=None, controller_model=None, **_):
+    """The run-time parameters of the loop :func:`build_position_loop` builds from a
+    plant of ``vehicle``'s mass, inertia and gravity and these arguments (the stages as
+    laws), without building a block: ``{"block.name": float array}``, block by block
+    what its ``runtime_parameters()`` (or a Drake source's numeric parameter) holds in
+    the built loop (each block's values come from the function its constructor uses:
+    ``plant_parameters``, ``translational_parameters``, ...).  The blocks without
+    run-time parameters (the extraction, the actuator, the delay, the noise sources) are
+    not listed; a stage given as a system has its own: ValueError.  The keyword
+    arguments of :func:`build_position_loop` that give no parameters are accepted and
+    ignored."""
+    for stage in (translational, extraction, tracker):
+        if hasattr(stage, "get_input_port"):
+            raise ValueError("position_loop_parameters: the stages must be laws")
+    out = {}
+
+    def add(block, values):
+        out.update({f"{block}.{k}": v for k, v in values.items()})
+    plant = plant_parameters(vehicle.mass, vehicle.inertia, vehicle.gravity)
+    add("plant", plant)
+    real = SimpleNamespace(mass=float(plant["mass"]), gravity=float(plant["gravity"]),
+                           inertia=plant["inertia"])
+    model = _controller_model(real, controller_model)
+    add("translational", translational_parameters(translational, model.mass, model.gravity,
+                                                  target_position, model.drag))
+    add("tracker", tracker_parameters(tracker, model.inertia))
+    if estimator is not None:
+        for block, values in sensor_parameters(sensors).items():
+            add(block, values)
+    if drag is not None:
+        if wind is not None:
+            for block, values in wind_parameters(wind).items():
+                add(block, values)
+        add("drag", drag_parameters(drag, real.mass, real.gravity))
+    return out

@@ -85,6 +85,7 @@ from se3drake.run.compiled_params import (
     named_parameters,
     parameter_layout,
     parameter_vector,
+    parameter_vector_of,
     set_named,
 )
 from se3drake.run.compiled_trace import block_label, kept_block, trace
@@ -341,6 +342,17 @@ class CompiledLoop:
                                      "blocks, in the same order")
             p = parameter_vector(self.plan, systems)
         self.system.set_parameter_vector(p)
+
+    def set_parameter_values(self, values: Mapping[str, Any]):
+        """Compute with ``values``: every run-time parameter of the loop,
+        ``{"block.name": value}`` as the blocks of a loop of this structure built for
+        them would hold them (:func:`se3drake.run.simulate.parameter_values`, which
+        builds no block); what :meth:`set_parameters` with that built loop does.
+
+        Raises:
+            ParameterError: a parameter missing, of another shape, or another structure.
+        """
+        self.system.set_parameter_vector(parameter_vector_of(self.plan, values))
 
     def output_port(self, block_name: str, port_name: str):
         """The compiled block's output port carrying ``block_name``'s ``port_name``."""

@@ -31,11 +31,7 @@ from typing import Any, Dict, List, Mapping, Sequence
 import numpy as np
 import pydrake.symbolic as sym
 
-from se3drake.core.parameters import structural
-
-
-#: the name of a Drake leaf's numeric parameter group i.
-NUMERIC = "numeric_parameter[{}]"
+from se3drake.core.parameters import NUMERIC, structural
 
 
 class ParameterError(ValueError):
@@ -139,6 +135,32 @@ def parameter_vector(plan, systems: Sequence[Any]) -> np.ndarray:
         if v is None or list(v.shape) != list(p["shape"]):
             raise ParameterError(f"compiled loop: {where} is not a parameter of shape "
                                  f"{p['shape']} of this block")
+        out[p["offset"]:p["offset"] + len(p["groups"])] = _fit(where, p, v)
+    return out
+
+
+def parameter_names(plan) -> List[str]:
+    """The plan's parameters, ``block.name``, in slot order."""
+    return [f"{plan['system_names'][p['block']]}.{p['name']}" for p in plan.get("parameters", ())]
+
+
+def parameter_vector_of(plan, values: Mapping[str, Any]) -> np.ndarray:
+    """The values of the plan's parameter slots from ``values`` (``{"block.name": value}``
+    with every parameter of the plan, derived ones included, as the blocks of a loop of
+    this structure built for those values hold them:
+    :func:`se3drake.run.simulate.parameter_values`); what :func:`parameter_vector` reads
+    from the built blocks, without them.
+
+    Raises:
+        ParameterError: a parameter missing, of another shape, or an entry the code holds
+            as a constant with another value (another structure).
+    """
+    out = np.zeros(plan.get("num_parameters", 0))
+    for p, where in zip(plan.get("parameters", ()), parameter_names(plan)):
+        v = values.get(where)
+        if v is None or list(np.shape(v)) != list(p["shape"]):
+            raise ParameterError(f"compiled loop: {where} is not given as a parameter of "
+                                 f"shape {p['shape']}")
         out[p["offset"]:p["offset"] + len(p["groups"])] = _fit(where, p, v)
     return out
 

@@ -21,7 +21,7 @@ from se3drake.blocks.vehicle.vehicle_plant import VehiclePlant
 from se3drake.core.geometry import euler_to_rotation
 from se3drake.core.limits import check_duration
 from se3drake.core.parameters import without_runtime_values
-from se3drake.loops.position_loop import build_position_loop
+from se3drake.loops.position_loop import build_position_loop, position_loop_parameters
 from se3drake.run.compiled import compile_loop
 from se3drake.run.compiled_build import CompileError
 from se3drake.run.batch import check_stepper
@@ -45,6 +45,18 @@ def build(scenario: Scenario, log=True, builder=None):
     added to that DiagramBuilder and ``PositionLoop.diagram`` is None."""
     validate(scenario)
     plant = make_plant(scenario)
+    extra = _loop_options(scenario)
+    if scenario.reference is not None:
+        extra.update(reference=ReferenceTrajectory(scenario.reference))
+    return build_position_loop(plant, scenario.translational, scenario.extraction,
+                               scenario.tracker, target_position=scenario.target_position,
+                               log=log, log_period=scenario.simulation.log_period,
+                               builder=builder, **extra)
+
+
+def _loop_options(scenario: Scenario) -> Dict[str, Any]:
+    """The keyword arguments of ``build_position_loop`` a scenario gives (but the
+    reference system, which :func:`build` makes)."""
     extra = {}
     if scenario.estimator is not None:
         extra.update(estimator=scenario.estimator, sensors=scenario.sensors)
@@ -54,15 +66,21 @@ def build(scenario: Scenario, log=True, builder=None):
         extra.update(actuator=scenario.actuator)
     if scenario.sample_and_hold is not None:
         extra.update(sample_and_hold=scenario.sample_and_hold)
-    if scenario.reference is not None:
-        extra.update(reference=ReferenceTrajectory(scenario.reference))
     for key in ("wind", "drag", "controller_model"):
         if getattr(scenario, key) is not None:
             extra[key] = getattr(scenario, key)
-    return build_position_loop(plant, scenario.translational, scenario.extraction,
-                               scenario.tracker, target_position=scenario.target_position,
-                               log=log, log_period=scenario.simulation.log_period,
-                               builder=builder, **extra)
+    return extra
+
+
+def parameter_values(scenario: Scenario) -> Dict[str, np.ndarray]:
+    """The run-time parameters of :func:`build`'s loop for ``scenario``, without
+    building it (no LeafSystem: :func:`~se3drake.loops.position_loop.position_loop_parameters`):
+    ``{"block.name": float array}``, the values its blocks hold, bit for bit (not
+    validated here: :func:`build` validates)."""
+    return position_loop_parameters(scenario.vehicle, scenario.translational,
+                                    scenario.extraction, scenario.tracker,
+                                    target_position=scenario.target_position,
+                                    **_loop_options(scenario))
 
 
 def scenario_key(scenario: Scenario, log=True) -> str:

@@ -169,6 +169,15 @@ REPLAYS = "failures/"
 _LAST: Dict[tuple, SampleRunner] = {}
 
 
+def keep_runner(runner: SampleRunner, stepper: Optional[str] = None):
+    """Make ``runner`` this thread's last runner of ``stepper``: :func:`simulate_chunk`'s
+    next sample that differs from it only in run-time values retargets it instead of
+    building a loop, here and in the workers a local pool forks from this process
+    (:func:`se3drake.studies.robustness.run_robustness` builds one runner before its
+    pool starts)."""
+    _LAST[(threading.get_ident(), check_stepper(stepper))] = runner
+
+
 #: Diagrams built by this process (for the memory test and the report).
 _BUILDS = 0
 

@@ -71,8 +71,14 @@ from se3drake.run.batch import (
     check_stepper,
     unsupported,
 )
-from se3drake.run.compiled_params import ParameterError
-from se3drake.run.simulate import LoopRunner, build, configure_simulator, scenario_key
+from se3drake.run.compiled_params import ParameterError, parameter_names
+from se3drake.run.simulate import (
+    LoopRunner,
+    build,
+    configure_simulator,
+    parameter_values,
+    scenario_key,
+)
 from se3drake.run.summary import SETTLING_RADIUS, _hovers, settling_time
 from se3drake.run.watch import RunWatch
 from se3drake.scenarios.tracking import (
@@ -209,6 +215,9 @@ class SampleRunner:
         self.stepper, self.stepper_note = "drake", None
         #: :meth:`retarget` moved this runner to another scenario than it was built for.
         self.retargeted = False
+        #: whether :func:`~se3drake.run.simulate.parameter_values` gives every run-time
+        #: parameter of the loop (then :meth:`retarget` builds no diagram); None: not known yet
+        self._covered = None
         self.fast = None
         if check_stepper(stepper) == "compiled":
             why = ("the backend is the diagram" if self.backend != "compiled" else
@@ -252,7 +261,17 @@ class SampleRunner:
             return False
         before = self.loop.system.parameter_vector()
         try:
-            self.loop.set_parameters(build(scenario, log="state").diagram)
+            validate(scenario)
+            # the blocks' values computed as their constructors do, without building
+            # them (building Python LeafSystems per sample costs time and leaks memory);
+            # a loop with a parameter that computation does not give: built
+            values = parameter_values(scenario)
+            if self._covered is None:
+                self._covered = set(parameter_names(self.loop.plan)) <= values.keys()
+            if self._covered:
+                self.loop.set_parameter_values(values)
+            else:
+                self.loop.set_parameters(build(scenario, log="state").diagram)
             self._goals(scenario)
         except ParameterError:
             self.loop.system.set_parameter_vector(before)
@@ -261,6 +280,18 @@ class SampleRunner:
         self.scenario = scenario
         self.retargeted = True
         return True
+
+    def retargets_in_place(self) -> bool:
+        """Whether :meth:`retarget` takes a sample of other run-time values without
+        building anything: the compiled integrator runs here and
+        :func:`~se3drake.run.simulate.parameter_values` gives every run-time parameter
+        of the loop (else each such sample builds a diagram, which leaks memory)."""
+        if self.fast is None:
+            return False
+        if self._covered is None:
+            self._covered = (set(parameter_names(self.loop.plan))
+                             <= parameter_values(self.scenario).keys())
+        return self._covered
 
     def reset(self, ic: Dict[str, Any], native_state):
         """Put the simulator back at t = 0 with the plant at ``native_state``."""

@@ -125,11 +125,16 @@ Backend: compiled, one trace per loop structure (measured)
     diagram backend takes 2-4 s for fig5_2's 20 s sample and 6-12 s for the
     quadrotor's).  Samples with equal parameters (a sweep's grid point with several
     initial states) share one built loop: consecutive samples go to one task and the
-    worker keeps its runners.  Each built loop still costs its worker about 2 MB
-    that Python does not return (1.9 MB measured for fig5_2, 2.4 MB before), so a
-    local pool replaces a worker after :data:`RECYCLE_SAMPLES` samples when a worker
-    would run more than that (``ProcessPoolExecutor(max_tasks_per_child=...)``,
-    started with ``spawn``).
+    worker keeps its runners.  On the compiled integrator a worker's runner takes each
+    sample of other run-time values in place (:meth:`SampleRunner.retarget`: the
+    blocks' values computed as their constructors compute them, no block built), so
+    its memory stays flat (0.003 MB a sample measured on fig5_2, against 0.50 MB when
+    a diagram was built per sample to read them).  A built loop still costs its worker
+    about 2 MB that Python does not return (1.9 MB measured for fig5_2, 2.4 MB before),
+    so when the samples build (Drake's Simulator, a loop the compiled integrator does
+    not take: :func:`in_place_runner`) a local pool replaces a worker after
+    :data:`RECYCLE_SAMPLES` samples when a worker would run more than that
+    (``ProcessPoolExecutor(max_tasks_per_child=...)``, started with ``spawn``).
 """
 
 import copy
@@ -145,11 +150,13 @@ from se3drake.blocks.environment.wind import ConstantWind, DrydenWind
 from se3drake.blocks.estimation.sensors import SensorSuite
 from se3drake.core.errors import InputError
 from se3drake.core.geometry import rotation_to_quaternion
+from se3drake.run.batch import check_stepper
 from se3drake.run.simulate import check_backend
 from se3drake.run.summary import settling_time
 from se3drake.scenarios.robustness import RobustnessSpec, _short
 from se3drake.scenarios.tracking import ControllerModel, Scenario, controller_value, validate
-from se3drake.studies.montecarlo import run_montecarlo
+from se3drake.studies.montecarlo import keep_runner, run_montecarlo
+from se3drake.studies.montecarlo_runner import SampleRunner
 from se3drake.studies.montecarlo_sampling import SampleSetup
 from se3drake.studies.montecarlo_sampling import (
     DEFAULT_POSITION_RANGE,
@@ -515,8 +522,13 @@ def run_robustness(scenario: Scenario, spec: RobustnessSpec, samples: int, seed:
     w = int(workers) if workers else 1
     if chunksize is None:
         chunksize = max(1, min(TASK_SAMPLES, math.ceil(n / (4 * w))))
-    recycle = None
-    if executor is None and w > 1 and spec.varied() and n > RECYCLE_SAMPLES * w:
+    recycle, probe = None, None
+    if executor is None and spec.varied():
+        probe = in_place_runner(setup, scenario, spec, T, stepper)
+        if probe is not None:
+            keep_runner(probe, stepper)      # the local workers start with it (fork)
+    if executor is None and w > 1 and spec.varied() and n > RECYCLE_SAMPLES * w and \
+            probe is None:
         recycle = max(1, RECYCLE_SAMPLES // int(chunksize))
     res = run_montecarlo(scenario, n, seed, executor=executor, workers=workers, duration=T,
                          chunksize=chunksize, progress=progress, stream=stream,
@@ -525,22 +537,42 @@ def run_robustness(scenario: Scenario, spec: RobustnessSpec, samples: int, seed:
                          max_tasks_per_child=recycle, mp_context=mp_context,
                          sample_chunk=sample_chunk, stepper=stepper)
     out = summarize(res, setup, scenario)
+    out["diagrams_built"] += int(probe is not None)
     out["max_tasks_per_child"] = recycle
     return out
+
+
+def _end_parameters(spec: RobustnessSpec, end: int) -> Dict[str, Any]:
+    """A sample's ``parameters`` at the low (``end`` 0) or high (1) end of the ranges."""
+    p = {}
+    for name, (lo, hi) in spec.varied().items():
+        v = (lo, hi)[end]
+        p[name] = [v, v, v] if name == "gyro_bias" else v
+    if "turbulence" in p:
+        p["turbulence_seed"] = 0
+    return p
+
+
+def in_place_runner(setup: RobustnessSetup, scenario: Scenario, spec: RobustnessSpec,
+                    duration, stepper: Optional[str] = None) -> Optional[SampleRunner]:
+    """A runner of the sweep's sample at the low end of the ranges when the samples run
+    on it without building anything (the compiled integrator, retargeted per sample:
+    :meth:`~se3drake.studies.montecarlo_runner.SampleRunner.retargets_in_place`), else
+    None: then each sample builds a diagram, and a local pool replaces its workers
+    after :data:`RECYCLE_SAMPLES` (module doc)."""
+    if check_stepper(stepper) != "compiled":
+        return None
+    sc = setup.scenario(scenario, {"parameters": _end_parameters(spec, 0)})
+    runner = SampleRunner(sc, duration, stepper=stepper)
+    return runner if runner.retargets_in_place() else None
 
 
 def check_against(spec: RobustnessSpec, scenario: Scenario, duration):
     """The study check of a robustness spec against its scenario: the scenario
     at both ends of the varied ranges must be valid (raises InputError)."""
-    varied = spec.varied()
     setup = RobustnessSetup(spec, scenario, duration or scenario.simulation.duration)
     for end in (0, 1):
-        p = {}
-        for name, (lo, hi) in varied.items():
-            v = (lo, hi)[end]
-            p[name] = [v, v, v] if name == "gyro_bias" else v
-        if "turbulence" in p:
-            p["turbulence_seed"] = 0
+        p = _end_parameters(spec, end)
         try:
             validate(setup.scenario(scenario, {"parameters": p}), duration=duration)
         except ValueError as e:

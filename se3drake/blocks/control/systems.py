@@ -64,7 +64,7 @@ from se3drake.blocks.vehicle.vehicle_plant import check_inertia
 from se3drake.core._system import (template_system, SingularConfigurationError, describe_state, symbolic_quiet,
                                    scalar_value, values)
 from se3drake.core.geometry import E3, STANDARD_GRAVITY
-from se3drake.core.parameters import (float_values, law_parameters, own, set_attributes,
+from se3drake.core.parameters import (as_floats, law_parameters, own, set_attributes,
                                       with_law_parameters)
 
 
@@ -145,6 +145,39 @@ def reference_jet(r):
     return (r[0:3], r[3:6], r[6:9], r[9:12], r[12:15])
 
 
+def _translational_spec(law, mass, gravity, target_position):
+    """(law checked for g, m, g, xbar) of a TranslationalController, checked: what
+    the block computes with (its constructor and :func:`translational_parameters`)."""
+    law = (NestedSaturation() if law is None else law).check(gravity)
+    for name, value in (("mass", mass), ("gravity", gravity)):
+        if not (np.isfinite(value) and value > 0):      # as the scenario files
+            raise ValueError(f"TranslationalController: {name} must be a finite "
+                             f"number > 0, got {value!r}")
+    xbar = np.asarray(target_position, dtype=float).reshape(-1)
+    if xbar.size != 3 or not np.all(np.isfinite(xbar)):
+        raise ValueError(f"TranslationalController: target_position must be 3 finite "
+                         f"numbers, got {target_position!r}")
+    return law, float(mass), float(gravity), xbar
+
+
+def _translational_values(law, mass, gravity, target_position, drag):
+    return {**as_floats({"mass": mass, "gravity": gravity,
+                         "target_position": target_position}),
+            **law_parameters("law", law),
+            **({} if drag is None else law_parameters("drag", drag))}
+
+
+def translational_parameters(law=None, mass=2.0, gravity=STANDARD_GRAVITY,
+                             target_position=(0.0, 0.0, 0.0), drag=None):
+    """The run-time parameters of a :class:`TranslationalController` built with these
+    arguments, without building it: what its ``runtime_parameters()`` returns (the
+    same functions compute both).  ``law`` is checked (``law.check(gravity)``, as the
+    block does)."""
+    law, mass, gravity, xbar = _translational_spec(law, mass, gravity, target_position)
+    return _translational_values(law, mass, gravity, xbar,
+                                 None if drag is None else drag.check())
+
+
 @template_system("TranslationalController_")
 def TranslationalController_(T):
 
@@ -199,16 +232,8 @@ def TranslationalController_(T):
                        target_position=(0.0, 0.0, 0.0), target_input=False, thrust_law=None,
                        reference_input=False, drag=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self.law = (NestedSaturation() if law is None else law).check(gravity)
-            for name, value in (("mass", mass), ("gravity", gravity)):
-                if not (np.isfinite(value) and value > 0):      # as the scenario files
-                    raise ValueError(f"TranslationalController: {name} must be a finite "
-                                     f"number > 0, got {value!r}")
-            self.mass, self.gravity = float(mass), float(gravity)
-            xbar = np.asarray(target_position, dtype=float).reshape(-1)
-            if xbar.size != 3 or not np.all(np.isfinite(xbar)):
-                raise ValueError(f"TranslationalController: target_position must be 3 finite "
-                                 f"numbers, got {target_position!r}")
+            self.law, self.mass, self.gravity, xbar = _translational_spec(
+                law, mass, gravity, target_position)
             self.thrust_law = MAGNITUDE_THRUST if thrust_law is None else thrust_law
             if not (hasattr(self.thrust_law, "value") and hasattr(self.thrust_law, "rate")):
                 raise ValueError(f"TranslationalController: thrust_law must have value(T, b3) "
@@ -250,9 +275,8 @@ def TranslationalController_(T):
         def runtime_parameters(self):
             """The controller's m and g, xbar and the law's gains (``law.K1``, ...) now:
             run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
-            return {**float_values(self, ("mass", "gravity", "target_position")),
-                    **law_parameters("law", self.law),
-                    **({} if self.drag is None else law_parameters("drag", self.drag))}
+            return _translational_values(self.law, self.mass, self.gravity,
+                                         self.target_position, self.drag)
 
         def use_runtime_parameters(self, values):
             """Compute the jet with these values (the symbolic clone of the trace)."""
@@ -390,6 +414,24 @@ def AttitudeExtractor_(T):
 AttitudeExtractor = AttitudeExtractor_[None]
 
 
+def _tracker_spec(stabilizer, inertia):
+    """(stabilizer checked, J checked) of an AttitudeTracker (its constructor and
+    :func:`tracker_parameters`)."""
+    stabilizer = (ModifiedTrace() if stabilizer is None else stabilizer).check()
+    return stabilizer, check_inertia(np.diag([1.2416] * 3) if inertia is None else inertia,
+                                     "AttitudeTracker inertia J")
+
+
+def _tracker_values(stabilizer, inertia):
+    return {**as_floats({"inertia": inertia}), **law_parameters("stabilizer", stabilizer)}
+
+
+def tracker_parameters(stabilizer=None, inertia=None):
+    """The run-time parameters of an :class:`AttitudeTracker` built with these arguments,
+    without building it: what its ``runtime_parameters()`` returns."""
+    return _tracker_values(*_tracker_spec(stabilizer, inertia))
+
+
 @template_system("AttitudeTracker_")
 def AttitudeTracker_(T):
 
@@ -420,9 +462,7 @@ def AttitudeTracker_(T):
 
         def _construct(self, stabilizer=None, inertia=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self.stabilizer = (ModifiedTrace() if stabilizer is None else stabilizer).check()
-            self.inertia = check_inertia(np.diag([1.2416] * 3) if inertia is None else inertia,
-                                         "AttitudeTracker inertia J")
+            self.stabilizer, self.inertia = _tracker_spec(stabilizer, inertia)
             self.representation = self.stabilizer.representation
             self.thrust_law = thrust_law_of(self.stabilizer)
             quat = self.representation == "quaternion"
@@ -439,8 +479,7 @@ def AttitudeTracker_(T):
         def runtime_parameters(self):
             """The controller's J and the stabilizer's gains (``stabilizer.KR``, ...)
             now: run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
-            return {**float_values(self, ("inertia",)),
-                    **law_parameters("stabilizer", self.stabilizer)}
+            return _tracker_values(self.stabilizer, self.inertia)
 
         def use_runtime_parameters(self, values):
             """Compute (4.6)/(4.8) with these values (the symbolic clone of the trace)."""

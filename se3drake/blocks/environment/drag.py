@@ -68,7 +68,7 @@ from se3drake.blocks.vehicle.vehicle_plant import (
 )
 from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import STANDARD_GRAVITY
-from se3drake.core.parameters import (float_values, law_parameters, own, set_attributes,
+from se3drake.core.parameters import (as_floats, law_parameters, own, set_attributes,
                                       with_law_parameters)
 
 
@@ -272,6 +272,27 @@ class Drag:
         return dF
 
 
+def _drag_spec(drag, mass, gravity):
+    """(drag law checked, m, g) of an AerodynamicDrag, checked (its constructor and
+    :func:`drag_parameters`)."""
+    drag = (Drag() if drag is None else drag).check()
+    if not (np.isfinite(mass) and mass > 0):
+        raise ValueError(f"AerodynamicDrag: mass must be > 0, got {mass!r}")
+    if not (np.isfinite(gravity) and gravity > 0):
+        raise ValueError(f"AerodynamicDrag: gravity must be > 0, got {gravity!r}")
+    return drag, float(mass), float(gravity)
+
+
+def _drag_values(drag, mass, gravity):
+    return {**as_floats({"mass": mass, "gravity": gravity}), **law_parameters("drag", drag)}
+
+
+def drag_parameters(drag=None, mass=2.0, gravity=STANDARD_GRAVITY):
+    """The run-time parameters of an :class:`AerodynamicDrag` built with these arguments,
+    without building it: what its ``runtime_parameters()`` returns."""
+    return _drag_values(*_drag_spec(drag, mass, gravity))
+
+
 @template_system("AerodynamicDrag_")
 def AerodynamicDrag_(T):
 
@@ -300,12 +321,7 @@ def AerodynamicDrag_(T):
         def _construct(self, drag=None, mass=2.0, gravity=STANDARD_GRAVITY,
                        representation=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self.drag = (Drag() if drag is None else drag).check()
-            if not (np.isfinite(mass) and mass > 0):
-                raise ValueError(f"AerodynamicDrag: mass must be > 0, got {mass!r}")
-            if not (np.isfinite(gravity) and gravity > 0):
-                raise ValueError(f"AerodynamicDrag: gravity must be > 0, got {gravity!r}")
-            self.mass, self.gravity = float(mass), float(gravity)
+            self.drag, self.mass, self.gravity = _drag_spec(drag, mass, gravity)
             if representation is not None and representation not in ATTITUDE_SIZE:
                 raise ValueError(f"AerodynamicDrag: representation must be None or one of "
                                  f"{tuple(ATTITUDE_SIZE)}, got {representation!r}")
@@ -331,8 +347,7 @@ def AerodynamicDrag_(T):
         def runtime_parameters(self):
             """m, g of the thrust scaling and the rotor drag (``drag.rotor_drag``) now:
             run-time parameters of the compiled loop (:mod:`se3drake.core.parameters`)."""
-            return {**float_values(self, ("mass", "gravity")),
-                    **law_parameters("drag", self.drag)}
+            return _drag_values(self.drag, self.mass, self.gravity)
 
         def use_runtime_parameters(self, values):
             """Compute the drag with these values (the symbolic clone of the trace)."""

@@ -108,7 +108,7 @@ from pydrake.systems.primitives import (
 
 from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.checks import vector3
-from se3drake.core.parameters import law_parameters, with_law_parameters
+from se3drake.core.parameters import NUMERIC, law_parameters, with_law_parameters
 from se3drake.core.scalar import select
 
 #: feet per metre (exact: 1 ft = 0.3048 m).
@@ -457,6 +457,27 @@ def _discrete_lyapunov(Phi, Q):
 # ---------------------------------------------------------------------------
 # Drake blocks
 # ---------------------------------------------------------------------------
+def _wind_spec(wind):
+    """The wind law of a WindSource, checked (its constructor, :func:`wind_parameters`)."""
+    w = (ConstantWind() if wind is None else wind).check()
+    if not hasattr(w, "velocity_at"):
+        raise TypeError(f"WindSource: {type(wind).__name__} is not a deterministic "
+                        "wind model (use add_wind for DrydenWind)")
+    return w
+
+
+def wind_parameters(wind, name="wind"):
+    """The run-time parameters of the blocks :func:`add_wind` adds, without building
+    them: ``{block name: {parameter: float array}}`` (the WindSource's, or a still
+    Dryden wind's ConstantVectorSource value; a turbulent one's blocks have none)."""
+    wind = _wind_model(wind)
+    if not isinstance(wind, DrydenWind):
+        return {name: law_parameters("wind", _wind_spec(wind))}
+    if not wind.turbulent():
+        return {name: {NUMERIC.format(0): np.array(wind.mean_velocity(), dtype=float)}}
+    return {}
+
+
 @template_system("WindSource_")
 def WindSource_(T):
 
@@ -477,10 +498,7 @@ def WindSource_(T):
 
         def _construct(self, wind=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self.wind = (ConstantWind() if wind is None else wind).check()
-            if not hasattr(self.wind, "velocity_at"):
-                raise TypeError(f"WindSource: {type(wind).__name__} is not a deterministic "
-                                "wind model (use add_wind for DrydenWind)")
+            self.wind = _wind_spec(wind)
             prereq = ({self.nothing_ticket()} if isinstance(self.wind, ConstantWind)
                       else {self.time_ticket()})
             self.DeclareVectorOutputPort("wind_velocity", 3, self._calc,
@@ -518,6 +536,13 @@ WindSource = WindSource_[None]
 WIND_MODELS = (ConstantWind, GustWind, DrydenWind)
 
 
+def _wind_model(wind):
+    if not isinstance(wind, WIND_MODELS):
+        raise TypeError(f"add_wind: expected one of {[c.__name__ for c in WIND_MODELS]}, "
+                        f"got {type(wind).__name__}")
+    return wind.check()
+
+
 def add_wind(builder, wind, name="wind"):
     """Add the air-velocity signal of ``wind`` to ``builder``.
 
@@ -531,10 +556,7 @@ def add_wind(builder, wind, name="wind"):
     Gaussian, period ``wind.period``) and ``<name>_turbulence`` (LinearSystem, the
     shaping filters, output (u, v, w) in the mean-wind axes).
     """
-    if not isinstance(wind, WIND_MODELS):
-        raise TypeError(f"add_wind: expected one of {[c.__name__ for c in WIND_MODELS]}, "
-                        f"got {type(wind).__name__}")
-    wind = wind.check()
+    wind = _wind_model(wind)
     if not isinstance(wind, DrydenWind):
         src = builder.AddSystem(WindSource(wind))
         src.set_name(name)

@@ -43,6 +43,7 @@ from pydrake.systems.primitives import (
 
 from se3drake.core._system import symbolic_quiet, template_system
 from se3drake.core.geometry import E3, so3_exp
+from se3drake.core.parameters import NUMERIC
 
 
 #: default magnetic-field direction (inertial, unit): north with a 60 degree dip
@@ -174,6 +175,17 @@ def add_uniform_noise(builder, amplitude, period, name):
     return aff.get_output_port(0), src
 
 
+def _gyro_bias(suite):
+    return np.asarray(suite.gyro_bias, dtype=float)
+
+
+def sensor_parameters(suite=None):
+    """The run-time parameters of the blocks :func:`add_sensors` adds, without building
+    them: ``{"gyro_bias": {"numeric_parameter[0]": b}}`` (the bias source's value)."""
+    suite = (SensorSuite() if suite is None else suite).check()
+    return {"gyro_bias": {NUMERIC.format(0): np.array(_gyro_bias(suite), dtype=float)}}
+
+
 def add_sensors(builder, plant, suite=None):
     """Add the attitude sensor and the rate gyro fed from ``plant``.
 
@@ -197,7 +209,7 @@ def add_sensors(builder, plant, suite=None):
     noisy = suite.gyro_noise > 0
     gyro = builder.AddSystem(Adder(3 if noisy else 2, 3))
     gyro.set_name("rate_gyro")
-    bias = builder.AddSystem(ConstantVectorSource(np.asarray(suite.gyro_bias, dtype=float)))
+    bias = builder.AddSystem(ConstantVectorSource(_gyro_bias(suite)))
     bias.set_name("gyro_bias")
     builder.Connect(split.get_output_port(1), gyro.get_input_port(0))
     builder.Connect(bias.get_output_port(0), gyro.get_input_port(1))

@@ -73,7 +73,7 @@ from se3drake.core.geometry import (
     rotation_to_euler,
     rotation_to_quaternion,
 )
-from se3drake.core.parameters import float_values, set_attributes
+from se3drake.core.parameters import as_floats, float_values, set_attributes
 
 
 REPRESENTATIONS = ("rotation_matrix", "quaternion", "euler")
@@ -200,6 +200,26 @@ def vehicle_derivatives(x, v, attitude, Omega, u, f_dist, tau_dist, mass, gravit
     return v, dv, dA, dW
 
 
+#: the default inertia J of :class:`VehiclePlant` (kg m^2).
+DEFAULT_INERTIA = np.diag([1.2416] * 3)
+
+
+def plant_parameters(mass=2.0, inertia=None, gravity=STANDARD_GRAVITY):
+    """The run-time parameters of a :class:`VehiclePlant` built with these arguments,
+    without building it: ``{"mass", "gravity", "inertia", "inertia_inv"}`` as its
+    ``runtime_parameters()`` returns them (the block takes its values from here, so the
+    two cannot differ; J checked, J^-1 computed once in float).  ``mass`` and
+    ``gravity`` are not checked here (the block checks them first)."""
+    J = check_inertia(DEFAULT_INERTIA if inertia is None else inertia,
+                      "VehiclePlant inertia J")
+    return as_floats({"mass": float(mass), "gravity": float(gravity), "inertia": J,
+                      "inertia_inv": np.linalg.inv(J)})
+
+
+#: the names of :func:`plant_parameters` (the numbers of (2.9)-(2.10) a run may change).
+PLANT_PARAMETERS = ("mass", "gravity", "inertia", "inertia_inv")
+
+
 @template_system("VehiclePlant_")
 def VehiclePlant_(T):
 
@@ -235,11 +255,9 @@ def VehiclePlant_(T):
                 raise ValueError(f"VehiclePlant: gravity must be >= 0, got {gravity!r}")
             if not k_manifold >= 0:
                 raise ValueError(f"VehiclePlant: k_manifold must be >= 0, got {k_manifold!r}")
-            self.mass = float(mass)
-            self.gravity = float(gravity)
-            self.inertia = check_inertia(np.diag([1.2416] * 3) if inertia is None else inertia,
-                                         "VehiclePlant inertia J")
-            self.inertia_inv = np.linalg.inv(self.inertia)
+            # the run-time parameters from the one function a loop's parameters are
+            # computed with without building the block (plant_parameters)
+            set_attributes(self, plant_parameters(mass, inertia, gravity))
             self.representation = representation
             self.k_manifold = float(k_manifold)
             self.project = bool(project)
@@ -274,7 +292,7 @@ def VehiclePlant_(T):
 
         #: the numbers of (2.9)-(2.10) a run may change (:mod:`se3drake.core.parameters`):
         #: m, g, J and J^-1 (J^-1 computed once in float from J, as the diagram runs).
-        RUNTIME_PARAMETERS = ("mass", "gravity", "inertia", "inertia_inv")
+        RUNTIME_PARAMETERS = PLANT_PARAMETERS
         #: J^-1's equal entries are equal by round-off only (``numpy.linalg.inv`` of a
         #: symmetric J is not symmetric to the last bit): not structure.
         RUNTIME_UNTIED = ("inertia_inv",)

@@ -15,7 +15,10 @@ Classification
     part ``eta`` of the quaternion error ``Q_d^-1 Q`` at the start and at the end.
     With a moving reference (a tracking file) xbar is x_d(t), the reference at each
     time, and the hover attitude is the extraction's R_d(T) at the end: the errors are
-    the tracking errors of ``se3drake simulate``, not distances to ``target_position``.
+    the tracking errors of ``se3drake simulate``, not distances to ``target_position``
+    (on the compiled integrator the divergence check reads x_d(t) from the loop's
+    reference output, as ``se3drake simulate``'s does, and R_d(T) is read at the run's
+    last time and state, where Drake's Simulator leaves its context).
     Each failure is written with its initial state to ``montecarlo.json`` and as a
     ready-to-run scenario file in ``DIR/failures/`` (``se3drake simulate`` on it
     replays the same run: the integration below is the one of
@@ -72,6 +75,7 @@ from se3drake.run.batch import (
     unsupported,
 )
 from se3drake.run.compiled_params import ParameterError, parameter_names
+from se3drake.run.compiled_run import REFERENCE_OUTPUT, expose_for
 from se3drake.run.simulate import (
     LoopRunner,
     build,
@@ -188,8 +192,11 @@ class SampleRunner:
                               else float(max_wall_time))
         # Only the plant state is logged: the record needs nothing else, and the
         # control logger would cost a callback per step.
+        # (a moving reference's x_d(t) exposed too: the compiled integrator's divergence
+        # check reads it, as simulate's does)
         self.runner = LoopRunner(scenario, backend, log="state",
-                                 expose=[("extraction", "attitude_reference")])
+                                 expose=[("extraction", "attitude_reference"),
+                                         *expose_for(scenario)])
         self.backend = self.runner.backend
         self.loop = self.runner.loop
         self.plant = self.runner.plant
@@ -219,14 +226,15 @@ class SampleRunner:
         #: parameter of the loop (then :meth:`retarget` builds no diagram); None: not known yet
         self._covered = None
         self.fast = None
+        #: the divergence check's x_d(t) is the loop's reference output (a reference)
+        self._target_output = bool(expose_for(scenario))
         if check_stepper(stepper) == "compiled":
             why = ("the backend is the diagram" if self.backend != "compiled" else
                    unsupported(self.loop, scenario.simulation))
-            if why is None and self.moving:
-                why = "the reference moves (the divergence check reads x_d(t) in Python)"
             if why is None:
-                self.fast = CompiledIntegrator(self.loop, scenario.simulation,
-                                               self.runner.loggers)
+                self.fast = CompiledIntegrator(
+                    self.loop, scenario.simulation, self.runner.loggers,
+                    target=".".join(REFERENCE_OUTPUT) if self._target_output else None)
                 self.stepper = "compiled"
             else:
                 self.stepper_note = why
@@ -396,10 +404,14 @@ class SampleRunner:
         x0 = self.loop.system.GetMyContextFromRoot(self.context) \
             .get_continuous_state_vector().CopyToVector()
         watch = self._watch(ic, max_wall_time)
-        # the goal does not move here (a moving one keeps Drake's Simulator): x_d = xbar
-        settings = dict(watch.settings(), target=self.xbar)
+        # x_d = xbar, or the loop's reference output x_d(t) at each check
+        settings = dict(watch.settings(), target=None if self._target_output else self.xbar)
         out = self.fast.run(x0, self.boundaries, boundary_max_steps=self.max_steps,
                             **settings)
+        # the context where the Drake path leaves it: the run's last time and state (what
+        # a moving reference's final attitude error is read at)
+        self.context.SetTime(out.t)
+        self.loop.system.GetMyMutableContextFromRoot(self.context).SetContinuousState(out.x)
         error, status, why = None, "completed", None
         if out.error is not None:
             error = f"{type(out.error).__name__}: {out.error}"

@@ -39,9 +39,10 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
         c, d = rb["compiled"], rb["drake"]
         L += [f"### Robustness sweep ({rb['scenario']}, {', '.join(rb['varied'])}, "
               f"{rb['duration_s']:g} s samples, {rb['workers']} workers)", "",
-              "The compiled stepper builds the loop once per worker and moves its run-time "
-              "parameters per sample (`SampleRunner.retarget`); Drake's builds a loop per "
-              "sample (its trace and library from the cache).", "",
+              "The compiled stepper builds the loop once (before the pool: the workers "
+              "inherit it) and moves its run-time parameters per sample, computed from the "
+              "sample's scenario without building a block (`SampleRunner.retarget`); "
+              "Drake's builds a loop per sample (its trace and library from the cache).", "",
               "| stepper | samples | wall s | runs per minute | loops built | converged | "
               "target |", "|---|---|---|---|---|---|---|",
               f"| compiled | {c['samples']} | {c['wall_s']:.2f} | **{c['runs_per_minute']:,.0f}** "
@@ -58,17 +59,22 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
                   f"samples through one retargeted runner: a sample costs "
                   f"{pr['ms_per_sample']:.2f} ms, of which the C integration "
                   f"{pr['integration_ms_per_sample']:.2f} ms (the C run and its outcome); the "
-                  "rest is the Python the sample's scenario costs before it runs: the "
-                  "perturbed scenario (a deep copy), its validation, and the blocks built for "
-                  "it, so that every parameter value (J^-1 included) is the one a loop built "
-                  "for the sample computes.  Building those Python LeafSystems leaves "
-                  f"{pr['rss_mb_per_sample']:.2f} MB a sample in pydrake "
-                  f"({pr['rss_growth_mb']:.0f} MB over the {pr['samples']}), so a pool of "
-                  "workers replaces each worker after 200 samples "
-                  f"({c['diagrams_built']} loops built in the sweep above: every replacement "
-                  "is a spawned process that imports pydrake and loads the loop again).  "
-                  "Computing the parameter values from the scenario without building "
-                  "blocks would remove both.", ""]
+                  "rest is the Python around it: the perturbed scenario (a copy), its "
+                  "validation, its parameter values (computed from the scenario as the "
+                  "blocks' constructors compute them, no block built), the initial state and "
+                  f"the record.  A sample leaves {pr['rss_mb_per_sample']:.3f} MB "
+                  f"({pr['rss_growth_mb']:.1f} MB over the {pr['samples']}), so the workers "
+                  f"are not replaced ({c['diagrams_built']} loop built in the sweep above, "
+                  "before the pool: the workers inherit it)."]
+            if "worker_ms_per_sample" in c:
+                busy = c["worker_ms_per_sample"] * c["samples"] / 1e3 / rb["workers"]
+                L[-1] += (f"  In the sweep above a worker spent {c['worker_ms_per_sample']:.2f} "
+                          f"ms a sample (its scenario, run and record), {busy:.2f} s of the "
+                          f"{c['wall_s']:.2f} s wall on each of the {rb['workers']} workers "
+                          "(the rest: the pool, the drawing and the summary); the ratio of "
+                          "that time to the one-process sample above is what the cores' "
+                          "other load added.")
+            L.append("")
     runs = study.get("single_runs")
     if runs:
         L += ["### One run (`se3drake.run.simulate.run`)", "",

@@ -114,7 +114,8 @@ def robustness_row(samples=1000, drake_samples=100, workers=2, duration=20.0,
             "compiled": {"samples": samples, "wall_s": wall_c,
                          "runs_per_minute": 60.0 * samples / wall_c,
                          "diagrams_built": fast["diagrams_built"],
-                         "converged": fast["converged"]},
+                         "converged": fast["converged"],
+                         "worker_ms_per_sample": _worker_ms(fast)},
             "drake": {"samples": drake_samples, "wall_s": wall_d,
                       "runs_per_minute": 60.0 * drake_samples / wall_d,
                       "diagrams_built": slow["diagrams_built"],
@@ -123,11 +124,18 @@ def robustness_row(samples=1000, drake_samples=100, workers=2, duration=20.0,
             "compared": drake_samples, "target": ROBUSTNESS_TARGET, "probe": probe}
 
 
+def _worker_ms(study) -> float:
+    """The wall time a worker spent on a sample of a study, ms (its scenario and
+    retarget, its run and its record: the records' ``build_s`` and ``wall_s``)."""
+    res = study["results"]
+    return 1e3 * sum(r["wall_s"] + r.get("build_s", 0.0) for r in res) / max(len(res), 1)
+
+
 def retarget_probe(sc, spec, duration, samples=300) -> Dict[str, Any]:
     """In one process, ``samples`` robustness samples through one retargeted runner: the
     wall time of a sample (its scenario, the retarget, the run, the record), of the C
     integration alone, and the resident-set growth a sample leaves (what a sweep pays
-    besides the integration, and why its pool replaces workers)."""
+    besides the integration)."""
     setup = RobustnessSetup(spec, sc, duration)
     ics = [ic for block in setup.draw(sc, samples, 0, samples) for ic in block]
     runner = SampleRunner(setup.scenario(sc, ics[0]), duration)

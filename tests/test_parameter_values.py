@@ -129,3 +129,40 @@ def test_a_retargeted_runner_builds_nothing_and_runs_the_sample_of_its_own_runne
         for k in ("steps", "final_position_error_m", "final_attitude_error_rad",
                   "max_excursion_m", "settling_time_s", "angle_travelled_rad"):
             assert rec[k] == ref[k], k
+
+
+def test_the_per_sample_validation_finds_the_first_non_finite_number_as_before():
+    """check_numbers' fast pass (no key paths) accepts what the walk accepts and, on a NaN
+    or an infinity anywhere, names the same first key as the walk does."""
+    import copy
+    import math
+
+    from se3drake.core.errors import InputError
+    from se3drake.scenarios.validation import _walk, check_numbers
+
+    sc = load_scenario(ROOT / "diagrams" / "design" / "crazyflie_wind_integral.yaml")
+    check_numbers(sc)
+    leaves = list(_walk(sc, ""))
+    assert len(leaves) > 30
+    for k in (0, 7, len(leaves) // 2, len(leaves) - 1):
+        bad = copy.deepcopy(sc)
+        key = leaves[k][0]
+        # set the k-th number of the tree to a non-finite value, by its key path
+        head, _, last = key.rpartition(".")
+        obj = bad
+        for part in head.split(".") if head else ():
+            name, *idx = part.replace("]", "").split("[")
+            obj = getattr(obj, name)
+            for i in idx:
+                obj = obj[int(i)]
+        name, *idx = last.replace("]", "").split("[")
+        if idx:
+            target = getattr(obj, name)
+            for i in idx[:-1]:
+                target = target[int(i)]
+            target[int(idx[-1])] = math.inf
+        else:
+            setattr(obj, name, math.nan)
+        with pytest.raises(InputError, match=rf"^{key.replace('[', '.').replace(']', '.')} "
+                                             "must be a finite number"):
+            check_numbers(bad)

@@ -181,8 +181,47 @@ def _walk(obj, path):
         yield path, obj
 
 
+#: per type, what :func:`_walk` does with its values: ("fields", names), ("items",),
+#: ("number",) or ("none",) (a function of the type alone).
+_KINDS: dict = {}
+
+
+def _kind(obj):
+    t = type(obj)
+    k = _KINDS.get(t)
+    if k is None:
+        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            k = ("fields", tuple(f.name for f in dataclasses.fields(obj)
+                                 if not f.name.startswith("_")))
+        elif isinstance(obj, (list, tuple)):
+            k = ("items",)
+        elif isinstance(obj, bool):
+            k = ("none",)
+        elif isinstance(obj, (int, float, np.floating, np.integer)):
+            k = ("number",)
+        else:
+            k = ("none",)
+        _KINDS[t] = k
+    return k
+
+
+def _all_finite(obj) -> bool:
+    """Whether every number :func:`_walk` yields is finite, without building the key
+    paths (the common case of :func:`check_numbers`: a study's per-sample validation)."""
+    k = _kind(obj)
+    if k[0] == "number":
+        return math.isfinite(float(obj))
+    if k[0] == "items":
+        return all(_all_finite(item) for item in obj)
+    if k[0] == "fields":
+        return all(_all_finite(getattr(obj, name)) for name in k[1])
+    return True
+
+
 def check_numbers(obj, path=""):
     """InputError at the first number in the tree that is NaN or infinite."""
+    if _all_finite(obj):
+        return
     for key, value in _walk(obj, path):
         if not math.isfinite(float(value)):
             raise InputError(f"{key} must be a finite number, got {value!r}")

@@ -260,7 +260,10 @@ class SampleRunner:
         holds as a constant), other run settings, or no compiled integrator here (Drake
         blocks with state would keep the old values).  A sample of a retargeted runner
         is the sample of a runner built for ``scenario``: the same code, the same
-        parameter values (computed by the blocks built for it), the same steps."""
+        parameter values (those the blocks built for it would hold, computed from
+        ``scenario`` by the functions their constructors use, no block built:
+        :func:`~se3drake.run.simulate.parameter_values`; ``scenario`` validated as a
+        runner built for it validates it), the same steps."""
         if self.fast is None or scenario.simulation != self.scenario.simulation:
             return False
         if getattr(self, "_structure", None) is None:

@@ -111,19 +111,41 @@ def without_runtime_values(obj):
     the same shape instead of their values (None stays None): what determines the
     structure of the compiled code of the loop built from ``obj``.  ``obj`` is not
     modified; lists, tuples and dicts are walked."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+    kind = _tree_kind(obj)
+    if kind[0] == "dataclass":
         out = copy.copy(obj)
-        runtime = set(getattr(type(obj), "RUNTIME_FIELDS", ()))
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            object.__setattr__(out, f.name, _zeros(v) if f.name in runtime
-                               else without_runtime_values(v))
+        for name, runtime in kind[1]:
+            v = getattr(obj, name)
+            object.__setattr__(out, name, _zeros(v) if runtime else without_runtime_values(v))
         return out
-    if isinstance(obj, (list, tuple)):
+    if kind[0] == "sequence":
         return type(obj)(without_runtime_values(v) for v in obj)
-    if isinstance(obj, dict):
+    if kind[0] == "dict":
         return {k: without_runtime_values(v) for k, v in obj.items()}
     return obj
+
+
+#: per type, how :func:`without_runtime_values` walks its values (a function of the type
+#: alone, decided once: a robustness study calls it per sample).
+_TREE_KINDS: Dict[type, tuple] = {}
+
+
+def _tree_kind(obj) -> tuple:
+    t = type(obj)
+    kind = _TREE_KINDS.get(t)
+    if kind is None:
+        if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+            runtime = set(getattr(t, "RUNTIME_FIELDS", ()))
+            kind = ("dataclass", tuple((f.name, f.name in runtime)
+                                       for f in dataclasses.fields(obj)))
+        elif isinstance(obj, (list, tuple)):
+            kind = ("sequence",)
+        elif isinstance(obj, dict):
+            kind = ("dict",)
+        else:
+            kind = ("leaf",)
+        _TREE_KINDS[t] = kind
+    return kind
 
 
 def _zeros(v):

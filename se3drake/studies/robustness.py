@@ -357,7 +357,7 @@ class RobustnessSetup(SampleSetup):
             inside = grid <= t[-1] + 1e-12
             curve = np.full(grid.shape, np.nan)
             curve[inside] = np.interp(grid[inside], t, dist)
-            rec["distance_curve"] = [None if not np.isfinite(c) else float(c) for c in curve]
+            rec["distance_curve"] = [c if math.isfinite(c) else None for c in curve.tolist()]
         return rec
 
 

@@ -15,7 +15,10 @@ Classification
     part ``eta`` of the quaternion error ``Q_d^-1 Q`` at the start and at the end.
     With a moving reference (a tracking file) xbar is x_d(t), the reference at each
     time, and the hover attitude is the extraction's R_d(T) at the end: the errors are
-    the tracking errors of ``se3drake simulate``, not distances to ``target_position``.
+    the tracking errors of ``se3drake simulate``, not distances to ``target_position``
+    (on the compiled integrator the divergence check reads x_d(t) from the loop's
+    reference output, as ``se3drake simulate``'s does, and R_d(T) is read at the run's
+    last time and state, where Drake's Simulator leaves its context).
     Each failure is written with its initial state to ``montecarlo.json`` and as a
     ready-to-run scenario file in ``DIR/failures/`` (``se3drake simulate`` on it
     replays the same run: the integration below is the one of
@@ -71,8 +74,15 @@ from se3drake.run.batch import (
     check_stepper,
     unsupported,
 )
-from se3drake.run.compiled_params import ParameterError
-from se3drake.run.simulate import LoopRunner, build, configure_simulator, scenario_key
+from se3drake.run.compiled_params import ParameterError, parameter_names
+from se3drake.run.compiled_run import REFERENCE_OUTPUT, expose_for
+from se3drake.run.simulate import (
+    LoopRunner,
+    build,
+    configure_simulator,
+    parameter_values,
+    scenario_key,
+)
 from se3drake.run.summary import SETTLING_RADIUS, _hovers, settling_time
 from se3drake.run.watch import RunWatch
 from se3drake.scenarios.tracking import (
@@ -182,8 +192,11 @@ class SampleRunner:
                               else float(max_wall_time))
         # Only the plant state is logged: the record needs nothing else, and the
         # control logger would cost a callback per step.
+        # (a moving reference's x_d(t) exposed too: the compiled integrator's divergence
+        # check reads it, as simulate's does)
         self.runner = LoopRunner(scenario, backend, log="state",
-                                 expose=[("extraction", "attitude_reference")])
+                                 expose=[("extraction", "attitude_reference"),
+                                         *expose_for(scenario)])
         self.backend = self.runner.backend
         self.loop = self.runner.loop
         self.plant = self.runner.plant
@@ -209,15 +222,19 @@ class SampleRunner:
         self.stepper, self.stepper_note = "drake", None
         #: :meth:`retarget` moved this runner to another scenario than it was built for.
         self.retargeted = False
+        #: whether :func:`~se3drake.run.simulate.parameter_values` gives every run-time
+        #: parameter of the loop (then :meth:`retarget` builds no diagram); None: not known yet
+        self._covered = None
         self.fast = None
+        #: the divergence check's x_d(t) is the loop's reference output (a reference)
+        self._target_output = bool(expose_for(scenario))
         if check_stepper(stepper) == "compiled":
             why = ("the backend is the diagram" if self.backend != "compiled" else
                    unsupported(self.loop, scenario.simulation))
-            if why is None and self.moving:
-                why = "the reference moves (the divergence check reads x_d(t) in Python)"
             if why is None:
-                self.fast = CompiledIntegrator(self.loop, scenario.simulation,
-                                               self.runner.loggers)
+                self.fast = CompiledIntegrator(
+                    self.loop, scenario.simulation, self.runner.loggers,
+                    target=".".join(REFERENCE_OUTPUT) if self._target_output else None)
                 self.stepper = "compiled"
             else:
                 self.stepper_note = why
@@ -243,7 +260,10 @@ class SampleRunner:
         holds as a constant), other run settings, or no compiled integrator here (Drake
         blocks with state would keep the old values).  A sample of a retargeted runner
         is the sample of a runner built for ``scenario``: the same code, the same
-        parameter values (computed by the blocks built for it), the same steps."""
+        parameter values (those the blocks built for it would hold, computed from
+        ``scenario`` by the functions their constructors use, no block built:
+        :func:`~se3drake.run.simulate.parameter_values`; ``scenario`` validated as a
+        runner built for it validates it), the same steps."""
         if self.fast is None or scenario.simulation != self.scenario.simulation:
             return False
         if getattr(self, "_structure", None) is None:
@@ -252,7 +272,17 @@ class SampleRunner:
             return False
         before = self.loop.system.parameter_vector()
         try:
-            self.loop.set_parameters(build(scenario, log="state").diagram)
+            validate(scenario)
+            # the blocks' values computed as their constructors do, without building
+            # them (building Python LeafSystems per sample costs time and leaks memory);
+            # a loop with a parameter that computation does not give: built
+            values = parameter_values(scenario)
+            if self._covered is None:
+                self._covered = set(parameter_names(self.loop.plan)) <= values.keys()
+            if self._covered:
+                self.loop.set_parameter_values(values)
+            else:
+                self.loop.set_parameters(build(scenario, log="state").diagram)
             self._goals(scenario)
         except ParameterError:
             self.loop.system.set_parameter_vector(before)
@@ -261,6 +291,18 @@ class SampleRunner:
         self.scenario = scenario
         self.retargeted = True
         return True
+
+    def retargets_in_place(self) -> bool:
+        """Whether :meth:`retarget` takes a sample of other run-time values without
+        building anything: the compiled integrator runs here and
+        :func:`~se3drake.run.simulate.parameter_values` gives every run-time parameter
+        of the loop (else each such sample builds a diagram, which leaks memory)."""
+        if self.fast is None:
+            return False
+        if self._covered is None:
+            self._covered = (set(parameter_names(self.loop.plan))
+                             <= parameter_values(self.scenario).keys())
+        return self._covered
 
     def reset(self, ic: Dict[str, Any], native_state):
         """Put the simulator back at t = 0 with the plant at ``native_state``."""
@@ -365,10 +407,14 @@ class SampleRunner:
         x0 = self.loop.system.GetMyContextFromRoot(self.context) \
             .get_continuous_state_vector().CopyToVector()
         watch = self._watch(ic, max_wall_time)
-        # the goal does not move here (a moving one keeps Drake's Simulator): x_d = xbar
-        settings = dict(watch.settings(), target=self.xbar)
+        # x_d = xbar, or the loop's reference output x_d(t) at each check
+        settings = dict(watch.settings(), target=None if self._target_output else self.xbar)
         out = self.fast.run(x0, self.boundaries, boundary_max_steps=self.max_steps,
                             **settings)
+        # the context where the Drake path leaves it: the run's last time and state (what
+        # a moving reference's final attitude error is read at)
+        self.context.SetTime(out.t)
+        self.loop.system.GetMyMutableContextFromRoot(self.context).SetContinuousState(out.x)
         error, status, why = None, "completed", None
         if out.error is not None:
             error = f"{type(out.error).__name__}: {out.error}"

@@ -34,6 +34,10 @@ from se3drake.studies.tune import tune
 #: the settings of the record: 64 tuning runs (the start and 63 random attitudes), 16
 #: held-out runs, at most 10 SNOPT major iterations, 2 workers.
 SETTINGS = {"samples": 63, "held_out": 16, "iterations": 10, "workers": 2}
+
+#: the Crazyflie's runs take many more steps than Figure 5.2's (its attitude loop is much
+#: faster; the record gives each tuning's wall time): 16 tuning runs for it.
+CRAZYFLIE_SAMPLES = 15
 QUICK = {"samples": 1, "held_out": 2, "iterations": 2, "workers": 1, "duration": 3.0}
 
 
@@ -62,6 +66,8 @@ def cases(settings: Dict[str, Any]) -> List[Dict[str, Any]]:
     out = []
     for make in (thesis_loop, crazyflie_loop):
         sc, what, warning = make()
+        if make is crazyflie_loop and settings.get("samples", 0) > CRAZYFLIE_SAMPLES:
+            settings = dict(settings, samples=CRAZYFLIE_SAMPLES)
         sc.initial.attitude = [list(r) for r in UPSIDE_DOWN]
         out.append({"loop": what, "case": "upside-down recovery", "scenario": sc,
                     "spec": TuneSpec(**settings), "robustness": RobustnessSpec(),

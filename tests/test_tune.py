@@ -231,4 +231,9 @@ def test_the_overshoot_weight_charges_a_receding_distance():
     ev = Evaluator(sc, spec, gains, draw_runs(sc, spec, RobustnessSpec()))
     J, grad, _ = ev.evaluate(gain_values(sc, gains))
     rec = ev.measure(gain_values(sc, gains))[0]
-    assert rec["overshoot_m"] > 0.01 and J > 0 and np.isfinite(grad).all()
+    assert J > 0 and np.isfinite(grad).all()
+    # the measured overshoot: past the target along the initial error, for a vector step
+    from se3drake.studies.tune_runs import _overshoot
+    e = np.array([[1.0, 0.0, 0.0], [0.2, 0.1, 0.0], [-0.3, 0.4, 0.0], [0.0, 0.0, 0.0]])
+    assert _overshoot(e) == pytest.approx(0.3) and _overshoot(e[[3, 0]]) is None
+    assert rec["overshoot_m"] is None or rec["overshoot_m"] >= 0.0

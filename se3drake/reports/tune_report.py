@@ -167,8 +167,8 @@ def markdown(result: Dict[str, Any], heading: str = "#") -> List[str]:
                 ("mean settling time, held-out (s)", "held_out_runs", "mean_settling_time_s"),
                 ("largest settling time, held-out (s)", "held_out_runs", "max_settling_time_s"),
                 ("largest error, held-out (m)", "held_out_runs", "largest_error_m"),
-                ("largest overshoot, held-out (m: the distance's rise after its "
-                 "closest approach)", "held_out_runs", "largest_overshoot_m"),
+                ("largest overshoot, held-out (m: past the target along the initial "
+                 "error)", "held_out_runs", "largest_overshoot_m"),
                 ("mean control effort ∫(u1−mg)²+|τ|², held-out", "held_out_runs",
                  "mean_effort"),
                 ("largest thrust, held-out (N)", "held_out_runs", "max_thrust_N"),

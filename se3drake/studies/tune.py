@@ -399,7 +399,8 @@ def _summary(recs) -> Dict[str, Any]:
             "settled": int(sum(s is not None for s in settle)),
             "max_settling_time_s": max((s for s in settle if s is not None), default=None),
             "largest_error_m": max((r["max_error_m"] for r in done), default=None),
-            "largest_overshoot_m": max((r["overshoot_m"] for r in done), default=None),
+            "largest_overshoot_m": max((r["overshoot_m"] for r in done
+                                        if r["overshoot_m"] is not None), default=None),
             "mean_effort": mean("effort"),
             "max_thrust_N": max((r["max_thrust_N"] for r in done), default=None),
             "max_torque_Nm": max((r["max_torque_Nm"] for r in done), default=None),

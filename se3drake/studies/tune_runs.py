@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -240,13 +240,25 @@ def _numbers(res, terms, index) -> Dict[str, Any]:
     eff = du ** 2 + np.sum(U[:, 1:4] ** 2, axis=1)
     rec.update(cost=cost, settling_time_s=settling_time(t, dist, SETTLING_RADIUS),
                max_error_m=float(dist.max()), final_error_m=float(dist[-1]),
-               # the largest rise of the distance above its running minimum: how far
-               # the vehicle swings back out after coming closest (an overshoot)
-               overshoot_m=float(np.max(dist - np.minimum.accumulate(dist))),
+               overshoot_m=_overshoot(S[:, 0:3] - xbar),
                effort=float(np.sum(0.5 * (eff[1:] + eff[:-1]) * np.diff(t))),
                max_thrust_N=float(np.max(np.abs(U[:, 0]))),
                max_torque_Nm=float(np.max(np.linalg.norm(U[:, 1:4], axis=1))))
     return rec
+
+
+#: a start closer to the target than this has no direction to overshoot along (m).
+OVERSHOOT_MIN_START = 0.01
+
+
+def _overshoot(e) -> Optional[float]:
+    """How far the position passes the target along the initial error (m): the largest
+    ``max(0, -e(t) . e(0)/|e(0)|)``, the step response's overshoot for a vector step;
+    None for a start within :data:`OVERSHOOT_MIN_START` of the target."""
+    n0 = float(np.linalg.norm(e[0]))
+    if not n0 >= OVERSHOOT_MIN_START:
+        return None
+    return float(max(0.0, np.max(-(e @ (e[0] / n0)))))
 
 
 def _slots(plan, names) -> List[int]:

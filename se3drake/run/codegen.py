@@ -47,7 +47,11 @@ _ZEROS = (float(0.0).hex(), float(-0.0).hex())
 def _arg_key(a):
     """An argument of an expression's head, as :meth:`Program._walk` buckets it: a
     constant by its bits (Drake's EqualTo holds 0.0 and -0.0 equal; the program keeps
-    them apart), a variable by its id, any other expression by its kind."""
+    them apart), a variable by its id, any other expression, and an if-then-else's
+    condition, by its kind (hashing a Formula walks its whole tree: 4 s for one output
+    of the priority allocation's if-then-else)."""
+    if isinstance(a, sym.Formula):
+        return a.get_kind()
     if isinstance(a, sym.Expression):
         k = a.get_kind()
         return float(a.Evaluate()).hex() if k == _CONSTANT else k

@@ -14,8 +14,9 @@ on 3-vectors).  :func:`compile_loop` keeps every law written once and generic: i
    and its manifold projections (``manifold_projections()``);
 3. hash-conses all of it into one straight-line :class:`~se3drake.run.codegen.Program`
    (a block's input variables stand for the upstream block's output nodes), and
-   emits one function for the loop's time derivatives and one per output port the
-   rest of the diagram reads (loggers, sampled sensors, sample-and-hold);
+   emits one function for the loop's time derivatives and one per output port of
+   the compiled blocks (without a cache key: per port the rest of the diagram reads,
+   loggers, sampled sensors, sample-and-hold, and per port asked for);
 4. compiles the C with the system's compiler and loads it through cffi, or, with no
    compiler, ``exec``-s the same program as Python (a one-line notice says so);
 5. puts one :class:`CompiledLoopSystem` in place of the compiled leaves in a fresh
@@ -46,7 +47,13 @@ and the values of the run-time parameters, :func:`se3drake.run.simulate.scenario
 the parameter layout of the blocks built (names, shapes, and which entries are
 constants: 0, 1 or not finite) and a digest of the package's source, so a second run
 of the same scenario, or of one that differs only in those values, neither traces nor
-compiles.  A loop built from a cached trace is checked against its plain Diagram (the
+compiles.  The loggers are no part of the key nor of the trace: it is the loop's
+without them, with a function for every output, so every logging and exposure variant
+of a loop (``log=True``, ``"state"``, ``False``, any ``expose`` list) shares one trace
+and one library, and each variant's compiled block declares the ports it is read
+through and calls their functions only
+(:func:`~se3drake.run.compiled_trace.variant_plan`; the derivative function is the
+same in all of them, the other outputs are functions of their own).  A loop built from a cached trace is checked against its plain Diagram (the
 derivatives and the compiled outputs at a perturbed state, at two times): if a number
 the key left out was not a parameter after all, the loop is traced again (the key
 is the caller's promise; the check keeps a broken promise from giving wrong numbers).
@@ -77,6 +84,7 @@ from se3drake.run.compiled_build import (
     _atomic_write,
     _Functions,
     cache_dir,
+    note_miss,
     source_digest,
 )
 from se3drake.run.compiled_params import (
@@ -87,7 +95,14 @@ from se3drake.run.compiled_params import (
     parameter_vector,
     set_named,
 )
-from se3drake.run.compiled_trace import block_label, kept_block, trace
+from se3drake.run.compiled_trace import (
+    block_label,
+    is_logger,
+    kept_block,
+    structural_systems,
+    trace,
+    variant_plan,
+)
 
 
 # -- the compiled block ---------------------------------------------------------------
@@ -379,22 +394,42 @@ _TRACES_LOCK = threading.Lock()
 
 
 def _reference(make):
-    """(handle, diagram, parameter layout) of the plain loop ``make`` builds."""
+    """(handle, diagram, parameter layout of its structural blocks) of the plain loop
+    ``make`` builds."""
     b = DiagramBuilder()
     ref = make(b)
     diagram = b.Build()
-    systems = list(diagram.GetSystems())
+    systems = structural_systems(diagram)
     return ref, diagram, parameter_layout(systems, [kept_block(s) for s in systems])
 
 
-def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, retrace=False):
+def _logged_and_exposed(diagram, expose) -> list:
+    """What a trace of ``diagram`` alone gives beyond the kept blocks' inputs: the
+    signals its loggers read (``block.port``) and ``expose`` (part of such a trace's key)."""
+    logged = sorted({f"{src.get_name()}.{src.get_output_port(int(p)).get_name()}"
+                     for (sink, _), (src, p) in diagram.connection_map().items()
+                     if is_logger(sink)})
+    return [logged, list(map(list, expose))]
+
+
+def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, retrace=False,
+                   every_output=True):
     """(plan, functions, timings) of the reference diagram: its trace from the caches
     (in memory, then on disk) when ``key`` is given and ``retrace`` is not, else traced
-    (and stored)."""
+    (and stored).
+
+    With a key and ``every_output`` (compile_loop's), the trace is the structure's: every
+    output of the compiled blocks, keyed by ``key`` and the layout only, so every
+    logging and exposure variant of a loop shares one trace and one library
+    (:func:`~se3drake.run.compiled_trace.trace`); the plan returned is the diagram's view
+    of it (:func:`~se3drake.run.compiled_trace.variant_plan`).  Otherwise the trace has
+    the outputs this diagram's loggers read and ``expose`` (in the key)."""
     timings = {"cached": False, "trace_s": 0.0, "compile_s": 0.0}
+    every = key is not None and every_output
     entry = kh = data = None
     if key is not None:
-        kh = hashlib.sha256(json.dumps([key, list(map(list, expose)), source_digest(),
+        outputs = "every output" if every else _logged_and_exposed(ref_diagram, expose)
+        kh = hashlib.sha256(json.dumps([key, outputs, source_digest(),
                                         layout]).encode()).hexdigest()[:24]
         entry = cache_dir() / f"trace_{kh}.json"
         memo = (str(cache_dir()), kh)
@@ -410,7 +445,7 @@ def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, re
                 data = None
         timings["cached"] = data is not None
     if data is None:
-        data = trace(ref_diagram, expose, progress=progress, layout=layout)
+        data = trace(ref_diagram, expose, progress=progress, layout=layout, every_output=every)
         timings["trace_s"] = data[0]["trace_s"]
         if entry is not None:
             _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
@@ -421,15 +456,14 @@ def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, re
                 _TRACES.pop(next(iter(_TRACES)))
             _TRACES[memo] = data
     plan, c_source, py_source = data
-    names = [s.get_name() for s in ref_diagram.GetSystems()]
-    types = [type(s).__name__ for s in ref_diagram.GetSystems()]
-    if types != plan["system_types"] or len(names) != len(plan["system_names"]):
-        raise CompileError("compile_loop: the cached trace does not fit the loop "
-                           "(delete the cache folder)")
+    view = variant_plan(plan, ref_diagram, expose)
     t0 = time.perf_counter()
     fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c, progress=progress)
     timings["compile_s"] = time.perf_counter() - t0
-    return plan, fns, timings
+    note_miss("loop", f"{cache_dir()} {kh} "
+              f"{hashlib.sha256(json.dumps([o['name'] for o in view['outputs']]).encode()).hexdigest()[:10]} "
+              f"{'cached' if timings['cached'] else 'traced'}")
+    return view, fns, timings
 
 
 def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = None,

@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from functools import partial
 from pathlib import Path
 from typing import Any, Dict, Optional
@@ -23,12 +24,29 @@ from se3drake.run.batch_c import RUNNER_DECL, runner_source
 
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
-FORMAT_VERSION = 6
+FORMAT_VERSION = 7
 
 
 #: what this process has done: ``traces`` (loops traced), ``libraries`` (C compilations
 #: run; a library found in the cache is not counted).  For studies' reports and tests.
 COUNTS = {"traces": 0, "libraries": 0}
+
+
+def note_miss(kind: str, what: str):
+    """With ``$SE3DRAKE_CACHE_LOG`` set to a file, append one line to it for each trace,
+    C compilation or compiled-loop request (``kind``): the time, the process, the
+    kind and ``what`` (one ``write`` of one line, so processes sharing the file, such
+    as the test suite's workers, do not mix their lines).  For measuring how often a
+    run misses the caches; nothing is written without the variable."""
+    path = os.environ.get("SE3DRAKE_CACHE_LOG")
+    if not path:
+        return
+    line = f"{time.time():.3f} {os.getpid()} {kind} {what}\n".encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+    finally:
+        os.close(fd)
 
 
 class CompileError(RuntimeError):
@@ -102,6 +120,7 @@ def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path
         c.write_text(source)
         so = Path(tmp) / "loop.so"
         COUNTS["libraries"] += 1
+        note_miss("compile", f"{lib.name} {len(source)}")
         shown = PhaseProgress("compiling the loop", progress=progress)
         what = f"{len(source) / 1e3:.0f} kB of generated C with {Path(cc).name}"
         proc = subprocess.Popen([cc, *C_FLAGS, "-o", str(so), str(c), "-lm"],

@@ -193,8 +193,9 @@ def _programs(vehicles, law, make_reference, ref_key, held, prefer_c, progress):
         # A member's numbers stay constants of its program (no run-time parameters:
         # members with other numbers have another key, so another program).
         p.blocks, p.diagram, _ = _reference(make)
+        # (the member's outputs are always these: no trace of every output)
         p.plan, p.fns, p.timings = _load_or_trace(p.diagram, [], key, expose, prefer_c,
-                                                  progress)
+                                                  progress, every_output=False)
         p.addresses = function_addresses(p.fns)
         for k, owner in enumerate(p.plan["state_owner"]):
             name = p.plan["system_names"][owner] if owner >= 0 else ""

@@ -10,9 +10,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import pydrake.symbolic as sym
+from pydrake.systems.framework import PortDataType
 
 from se3drake.run import codegen
-from se3drake.run.compiled_build import COUNTS, FORMAT_VERSION, CompileError
+from se3drake.run.compiled_build import COUNTS, FORMAT_VERSION, CompileError, note_miss
 from se3drake.run.compiled_params import parameter_layout, symbolic_values, use_symbolic
 from se3drake.core.progress import PhaseProgress
 from se3drake.core.scalar import symbolic_arithmetic
@@ -80,44 +81,76 @@ class _naming:
 def kept_block(system) -> bool:
     """Blocks that stay Drake systems: loggers and anything with discrete or abstract
     state (noise sources, holds, delays)."""
-    return (type(system).__name__ == "VectorLogSink"
+    return (is_logger(system)
             or system.num_discrete_state_groups() > 0 or system.num_abstract_states() > 0)
 
 
+def is_logger(system) -> bool:
+    """A VectorLogSink: it reads the loop and changes nothing in it, so it is no part of
+    the loop's structure (the trace leaves the loggers out, :func:`variant_plan` wires
+    them)."""
+    return type(system).__name__ == "VectorLogSink"
+
+
+def structural_systems(diagram) -> list:
+    """The diagram's systems without its loggers, in the diagram's order: the blocks a
+    trace indexes (every logging variant of a loop has the same)."""
+    return [s for s in diagram.GetSystems() if not is_logger(s)]
+
+
 def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bool] = None,
-          layout: Optional[List[dict]] = None) -> Tuple[dict, str, str]:
+          layout: Optional[List[dict]] = None,
+          every_output: bool = False) -> Tuple[dict, str, str]:
     """Trace a float Diagram: returns (plan, C source, Python source).
 
-    The blocks' run-time parameters (:mod:`se3drake.run.compiled_params`; ``layout``:
-    :func:`~se3drake.run.compiled_params.parameter_layout` of the diagram, found here
-    when not given) are read by the generated functions from ``z`` after the inputs:
-    the plan's ``parameters`` (each with its ``offset`` in that part of ``z``).
+    The plan is the loop's *structure*: its blocks are the diagram's without the
+    loggers (:func:`structural_systems`; block ``k`` of the plan is the ``k``-th of
+    them) and it has one function per traced output; :func:`variant_plan` gives, for a
+    diagram of that structure with its loggers, the plan a
+    :class:`~se3drake.run.compiled.CompiledLoopSystem` is built from (the outputs it
+    gives, in the diagram's block numbers).
 
-    ``expose``: extra (block name, output port name) signals to give as outputs of the
-    compiled block (besides those the kept blocks read).  ``progress``: show the
+    The blocks' run-time parameters (:mod:`se3drake.run.compiled_params`; ``layout``:
+    :func:`~se3drake.run.compiled_params.parameter_layout` of the structural blocks,
+    found here when not given) are read by the generated functions from ``z`` after
+    the inputs: the plan's ``parameters`` (each with its ``offset`` in that part of ``z``).
+
+    Outputs traced: those the kept blocks other than loggers read, then
+    ``every_output``: every vector output port of every compiled block (what any
+    logger or caller may ask for: one trace and one library serve every logging
+    variant; a port that cannot be traced is listed in the plan's ``unavailable``,
+    with the error a variant asking for it raises), else the ports the loggers read
+    and ``expose``: extra (block name, output port name) signals to give as outputs of
+    the compiled block.  The derivative function is the same either way (each output
+    is a function of its own).  ``progress``: show the
     blocks traced (True), after ~2 s (None) or never (False):
     :class:`~se3drake.core.progress.PhaseProgress`.  The blocks run on Expression
     arrays here: :func:`~se3drake.core.scalar.symbolic_arithmetic` (numpy's spurious
     "invalid value" of drake#17898 is no warning: with ``-W error`` it would be a
     CompileError and the run would fall back to the diagram)."""
     COUNTS["traces"] += 1
+    note_miss("trace", diagram.get_name())
     with symbolic_arithmetic():
-        return _trace(diagram, expose, progress, layout)
+        return _trace(diagram, expose, progress, layout, every_output)
 
 
-def _trace(diagram, expose, progress, layout):
+def _trace(diagram, expose, progress, layout, every_output):
     t0 = time.perf_counter()
     if diagram.num_input_ports() or diagram.num_output_ports():
         raise CompileError("compile_loop: the diagram has exported ports; the fast path "
                            "compiles closed loops only")
-    systems = list(diagram.GetSystems())
+    systems = structural_systems(diagram)
     names = [s.get_name() for s in systems]
     index = {n: k for k, n in enumerate(names)}
     shown = PhaseProgress("compiling the loop: symbolic", len(systems), unit="block",
                           progress=progress)
-    conn = {}
+    conn, logged = {}, []
     for (sin, pin), (sout, pout) in diagram.connection_map().items():
-        conn[(index[sin.get_name()], int(pin))] = (index[sout.get_name()], int(pout))
+        src = (index[sout.get_name()], int(pout))
+        if is_logger(sin):
+            logged.append(src)            # what the loggers read (not every_output)
+        else:
+            conn[(index[sin.get_name()], int(pin))] = src
     kept = [kept_block(s) for s in systems]
     layout = copy.deepcopy(parameter_layout(systems, kept) if layout is None else layout)
 
@@ -240,31 +273,46 @@ def _trace(diagram, expose, progress, layout):
         for i, node in zip(idx, nodes):
             deriv[i] = node
 
-    # Exposed outputs: what kept blocks read, and what the caller asked for.
-    wanted = []
+    # Outputs: what kept blocks read, then every port (or the loggers' and the caller's).
+    wanted, optional = [], set()
     for (k, p), (ks, ps) in sorted(conn.items()):
         if kept[k] and not kept[ks] and (ks, ps) not in wanted:
             wanted.append((ks, ps))
-    for bname, pname in expose:
-        if bname not in index:
-            raise CompileError(f"compile_loop: no block named {bname!r} to expose")
-        ks = index[bname]
-        if kept[ks]:
-            continue
-        ps = systems[ks].GetOutputPort(pname).get_index()
-        if (ks, int(ps)) not in wanted:
-            wanted.append((ks, int(ps)))
-    outputs = []
+    if every_output:
+        for ks, s in enumerate(systems):
+            for ps in range(0 if kept[ks] else s.num_output_ports()):
+                port = s.get_output_port(ps)
+                if (ks, ps) not in wanted and port.get_data_type() == PortDataType.kVectorValued:
+                    wanted.append((ks, ps))
+                    optional.add((ks, ps))
+    else:
+        wanted += [w for w in sorted(set(logged)) if not kept[w[0]] and w not in wanted]
+        for bname, pname in expose:
+            if bname not in index:
+                raise CompileError(f"compile_loop: no block named {bname!r} to expose")
+            ks = index[bname]
+            if kept[ks]:
+                continue
+            ps = int(systems[ks].GetOutputPort(pname).get_index())
+            if (ks, ps) not in wanted:
+                wanted.append((ks, ps))
+    outputs, unavailable = [], {}
     state_nodes = [prog.nodes.index(("in", 1 + i)) for i in range(n)]
     shown.label, shown.total = "compiling the loop: outputs", len(wanted)
     for j, (ks, ps) in enumerate(wanted):
         shown.step(j + 1, names[ks])
-        nodes = output_nodes(ks, ps)
-        outputs.append({"name": f"{names[ks]}.{systems[ks].get_output_port(ps).get_name()}",
-                        "size": len(nodes), "block": [ks, ps], "nodes": nodes,
-                        "whole_state": n > 0 and nodes == state_nodes,
-                        "sinks": [[k, p] for (k, p), src in sorted(conn.items())
-                                  if src == (ks, ps) and kept[k]]})
+        name = f"{names[ks]}.{systems[ks].get_output_port(ps).get_name()}"
+        try:
+            nodes = output_nodes(ks, ps)
+        except Exception as e:  # noqa: BLE001 - an optional port: raised if asked for
+            if (ks, ps) not in optional:
+                raise
+            unavailable[name] = (str(e) if isinstance(e, CompileError) else
+                                 f"compile_loop: block {names[ks]!r} output {name!r} cannot "
+                                 f"be evaluated symbolically: {e}")
+            continue
+        outputs.append({"name": name, "size": len(nodes), "block": [ks, ps], "nodes": nodes,
+                        "whole_state": n > 0 and nodes == state_nodes})
 
     # Guards: the blocks' run-time checks, now as nodes.
     guards = []
@@ -343,9 +391,79 @@ def _trace(diagram, expose, progress, layout):
         "functions": [{k: v for k, v in f.items() if k != "outputs"} | {
             "outputs": list(range(len(f["outputs"])))} for f in functions],
         "guards": [{k: v for k, v in g.items() if k != "node"} for g in guards],
-        "guard_reports": reports,
+        "guard_reports": reports, "unavailable": unavailable, "every_output": every_output,
         "projections": projections,
         "operations": prog.num_operations(),
         "trace_s": time.perf_counter() - t0,
     }
     return plan, c_source, py_source
+
+
+# -- one structure, many variants ----------------------------------------------------------
+
+def variant_plan(plan: dict, diagram, expose: Sequence[Tuple[str, str]] = ()) -> dict:
+    """The plan of ``diagram`` (a loop of ``plan``'s structure, with its loggers) from the
+    structure's trace ``plan`` (:func:`trace`): the diagram's block numbers, and as
+    outputs of the compiled block the signals its kept blocks read (loggers included)
+    and ``expose``, in that order (the order of a trace of this diagram alone); the
+    functions they use (the derivatives, their output functions, the guards' reports)
+    and the inputs those read.  The generated library is the structure's (every
+    function of ``plan``: ``_Functions`` is built from ``plan``, not from this).
+
+    Raises:
+        CompileError: the diagram is not of the plan's structure, an exposed block does
+            not exist, or a wanted output could not be traced (the trace's error).
+    """
+    systems = list(diagram.GetSystems())
+    names = [s.get_name() for s in systems]
+    at = [k for k, s in enumerate(systems) if not is_logger(s)]    # structural -> here
+    if ([names[k] for k in at] != plan["system_names"]
+            or [type(systems[k]).__name__ for k in at] != plan["system_types"]):
+        raise CompileError("compile_loop: the cached trace does not fit the loop "
+                           "(delete the cache folder)")
+    index = {nm: k for k, nm in enumerate(names)}
+    kept = [kept_block(s) for s in systems]
+    conn = {(index[sin.get_name()], int(pin)): (index[sout.get_name()], int(pout))
+            for (sin, pin), (sout, pout) in diagram.connection_map().items()}
+    wanted = []
+    for (k, p), (ks, ps) in sorted(conn.items()):
+        if kept[k] and not kept[ks] and (ks, ps) not in wanted:
+            wanted.append((ks, ps))
+    for bname, pname in expose:
+        if bname not in index:
+            raise CompileError(f"compile_loop: no block named {bname!r} to expose")
+        ks = index[bname]
+        if kept[ks]:
+            continue
+        ps = int(systems[ks].GetOutputPort(pname).get_index())
+        if (ks, ps) not in wanted:
+            wanted.append((ks, ps))
+    traced = {(at[o["block"][0]], o["block"][1]): o for o in plan["outputs"]}
+    fn = {f["name"]: f for f in plan["functions"]}
+    outputs = []
+    for ks, ps in wanted:
+        o = traced.get((ks, ps))
+        if o is None:
+            name = f"{names[ks]}.{systems[ks].get_output_port(ps).get_name()}"
+            raise CompileError(plan.get("unavailable", {}).get(name) or
+                               f"compile_loop: the trace has no output {name!r}")
+        outputs.append(dict(o, block=[ks, ps], sinks=[
+            [k, p] for (k, p), src in sorted(conn.items()) if src == (ks, ps) and kept[k]]))
+    used = (["derivatives"] + [o["function"] for o in outputs]
+            + [r["function"] for r in plan["guard_reports"].values()])
+    read = sorted({i for f in used for i in fn[f]["inputs"]})
+    renumber = {i: j for j, i in enumerate(read)}
+    out = dict(plan)
+    out.update(
+        system_names=names, system_types=[type(s).__name__ for s in systems], kept=kept,
+        state_owner=[at[k] if k >= 0 else -1 for k in plan["state_owner"]],
+        state_index={str(at[int(k)]): v for k, v in plan["state_index"].items()},
+        parameters=[dict(p, block=at[p["block"]]) for p in plan["parameters"]],
+        inputs=[dict(plan["inputs"][i], source=[at[plan["inputs"][i]["source"][0]],
+                                               plan["inputs"][i]["source"][1]])
+                for i in read],
+        outputs=outputs,
+        functions=[dict(fn[f], inputs=[renumber[i] for i in fn[f]["inputs"]]) for f in used],
+        guards=[dict(g, block=at[g["block"]]) for g in plan["guards"]],
+        guard_reports={str(at[int(k)]): r for k, r in plan["guard_reports"].items()})
+    return out

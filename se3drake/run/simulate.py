@@ -73,11 +73,13 @@ def scenario_key(scenario: Scenario, log=True) -> str:
     velocity, the rotor drag, the gyro bias; :mod:`se3drake.core.parameters`).  Two
     scenarios that differ only in those share one trace and one library
     (:func:`se3drake.run.compiled.compile_loop` adds the blocks' parameter layout to
-    the key: which entries are 0 or 1 is structure)."""
+    the key: which entries are 0 or 1 is structure).  ``log`` is not part of it: the
+    loggers are no part of the structure, and one trace of every compiled output serves
+    ``log=True``, ``"state"`` and ``False`` and every ``expose`` list."""
     s = without_runtime_values(scenario)
     s.name, s.description = "", ""
     s.initial, s.simulation = InitialCondition(), Simulation()
-    return dump_scenario(s) + f"\nlog: {log if log == 'state' else bool(log)}\n"
+    return dump_scenario(s)
 
 
 def compiled_loop(scenario: Scenario, log=True, expose=()):

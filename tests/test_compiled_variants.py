@@ -1,0 +1,128 @@
+"""One trace and one library per loop structure, whatever its loggers and exposed outputs.
+
+``compile_loop`` with a key traces the loop without its loggers and gives every output
+of its compiled blocks a function of its own (se3drake.run.compiled_trace.trace,
+``every_output``); each logging or exposure variant takes the functions it reads
+(``variant_plan``).  Checked on Figure 5.2's loop: ``log=True``, ``"state"``,
+``False`` and the Monte Carlo exposure share one trace and one shared library, each
+compiled block has exactly the ports its variant reads, and all of them compute the
+plain diagram's derivatives (the same derivative function: bit for bit among
+themselves).  An output that cannot be traced is no obstacle until a variant asks for it.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.systems.framework import LeafSystem_
+
+from se3drake.core._system import template_system
+from se3drake.run import compiled_build
+from se3drake.run.compiled import compile_loop
+from se3drake.run.compiled_build import CompileError
+from se3drake.run.compiled_params import agrees_with_reference
+from se3drake.run.simulate import build, compiled_loop
+from se3drake.scenarios.tracking import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+FIG5_2 = ROOT / "diagrams/thesis/fig5_2_rotation_upside_down.yaml"
+MONTE_CARLO = (("extraction", "attitude_reference"),)
+
+
+def _derivatives(loop, x, t):
+    ctx = loop.diagram.CreateDefaultContext()
+    ctx.SetTime(t)
+    loop.system.GetMyMutableContextFromRoot(ctx).SetContinuousState(x)
+    return loop.diagram.EvalTimeDerivatives(ctx).CopyToVector()
+
+
+def test_every_logging_and_exposure_variant_shares_one_trace_and_library(tmp_path,
+                                                                          monkeypatch):
+    monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
+    sc = load_scenario(FIG5_2)
+    before = dict(compiled_build.COUNTS)
+    variants = {(True, ()): ["plant.state", "tracker.control"],
+                ("state", ()): ["plant.state"],
+                (False, ()): [],
+                ("state", MONTE_CARLO): ["plant.state", "extraction.attitude_reference"]}
+    loops = {v: compiled_loop(sc, log=v[0], expose=v[1]) for v in variants}
+    assert compiled_build.COUNTS["traces"] - before["traces"] == 1
+    kinds = {loop.kind for loop in loops.values()}
+    assert compiled_build.COUNTS["libraries"] - before["libraries"] == (1 if "c" in kinds else 0)
+    assert len({str(loop.system.functions.library) for loop in loops.values()}) == 1
+    assert [loop.timings["cached"] for loop in loops.values()] == [False, True, True, True]
+    for v, ports in variants.items():
+        system = loops[v].system
+        assert [system.get_output_port(i).get_name()
+                for i in range(system.num_output_ports())] == ports, v
+        assert agrees_with_reference(loops[v], tol=1e-12), v
+    # the same derivative function in every variant: the same bits; and the diagram's
+    # derivatives (a perturbed upside-down state, t = 0.3 s) to round-off
+    ref = loops[(True, ())]
+    rctx = ref.reference_diagram.CreateDefaultContext()
+    x0 = rctx.get_continuous_state_vector().CopyToVector()
+    x = x0 + 0.1 * np.random.default_rng(7).uniform(-1, 1, x0.size)
+    rctx.SetTime(0.3)
+    rctx.SetContinuousState(x)
+    expected = ref.reference_diagram.EvalTimeDerivatives(rctx).CopyToVector()
+    got = [_derivatives(loop, x, 0.3) for loop in loops.values()]
+    for g in got[1:]:
+        assert np.array_equal(g, got[0])
+    assert np.max(np.abs(got[0] - expected)) <= 1e-12 * max(1.0, np.max(np.abs(expected)))
+    assert np.linalg.norm(expected) > 0.1       # a state the loop acts on
+
+
+@template_system("Probe_")
+def Probe_(T):
+
+    class Impl(LeafSystem_[T]):
+        """A stateless test block with a port the generator takes and one it cannot
+        (a branch on the value of its input)."""
+
+        def _construct(self, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            u = self.DeclareVectorInputPort("u", 6)
+            # (prerequisites given: no symbolic sparsity test of the ports in Build)
+            self.DeclareVectorOutputPort("doubled", 6, self._doubled,
+                                         prerequisites_of_calc={u.ticket()})
+            self.DeclareVectorOutputPort("branchy", 6, self._branchy,
+                                         prerequisites_of_calc={u.ticket()})
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, converter=converter)
+
+        def _doubled(self, context, output):
+            output.SetFromVector(2.0 * self.get_input_port(0).Eval(context))
+
+        def _branchy(self, context, output):
+            u = self.get_input_port(0).Eval(context)
+            output.SetFromVector(u if u[0] > 0 else -u)
+
+    return Impl
+
+
+def test_an_output_that_cannot_be_traced_matters_only_when_asked_for(tmp_path, monkeypatch):
+    monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
+    sc = load_scenario(FIG5_2)
+
+    def make(b):
+        loop = build(sc, log="state", builder=b)
+        probe = b.AddSystem(Probe_[float]())
+        probe.set_name("probe")
+        b.Connect(loop.plant.GetOutputPort("translational_state"), probe.get_input_port(0))
+        return loop
+
+    before = compiled_build.COUNTS["traces"]
+    plain = compile_loop(make, key="probe loop")
+    assert "probe.branchy" in plain.plan["unavailable"]
+    doubled = compile_loop(make, key="probe loop", expose=[("probe", "doubled")])
+    assert compiled_build.COUNTS["traces"] - before == 1
+    ctx = doubled.diagram.CreateDefaultContext()
+    x = ctx.get_continuous_state_vector().CopyToVector()
+    y = doubled.output_port("probe", "doubled").Eval(
+        doubled.system.GetMyContextFromRoot(ctx))
+    assert np.array_equal(y, 2.0 * x[0:6])
+    with pytest.raises(CompileError, match="'probe' output 'branchy'"):
+        compile_loop(make, key="probe loop", expose=[("probe", "branchy")])
+    with pytest.raises(CompileError, match="no block named 'nobody'"):
+        compile_loop(make, key="probe loop", expose=[("nobody", "y")])

@@ -3,11 +3,11 @@
 ``compile_loop`` with a key traces the loop without its loggers and gives every output
 of its compiled blocks a function of its own (se3drake.run.compiled_trace.trace,
 ``every_output``); each logging or exposure variant takes the functions it reads
-(``variant_plan``).  Checked on Figure 5.2's loop: ``log=True``, ``"state"``,
-``False`` and the Monte Carlo exposure share one trace and one shared library, each
-compiled block has exactly the ports its variant reads, and all of them compute the
-plain diagram's derivatives (the same derivative function: bit for bit among
-themselves).  An output that cannot be traced is no obstacle until a variant asks for it.
+(``variant_plan``) from a library of the functions asked for so far.  Checked on
+Figure 5.2's loop: ``log=True``, ``"state"``, ``False`` and the Monte Carlo exposure
+share one trace (and two libraries: the exposure adds a function), each compiled
+block has exactly the ports its variant reads, and all of them compute the plain
+diagram's derivatives (the same derivative function: bit for bit among themselves).  An output that cannot be traced is no obstacle until a variant asks for it.
 """
 
 from pathlib import Path
@@ -36,8 +36,7 @@ def _derivatives(loop, x, t):
     return loop.diagram.EvalTimeDerivatives(ctx).CopyToVector()
 
 
-def test_every_logging_and_exposure_variant_shares_one_trace_and_library(tmp_path,
-                                                                          monkeypatch):
+def test_every_logging_and_exposure_variant_shares_one_trace(tmp_path, monkeypatch):
     monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
     sc = load_scenario(FIG5_2)
     before = dict(compiled_build.COUNTS)
@@ -46,11 +45,16 @@ def test_every_logging_and_exposure_variant_shares_one_trace_and_library(tmp_pat
                 (False, ()): [],
                 ("state", MONTE_CARLO): ["plant.state", "extraction.attitude_reference"]}
     loops = {v: compiled_loop(sc, log=v[0], expose=v[1]) for v in variants}
+    again = compiled_loop(sc, log=True)
     assert compiled_build.COUNTS["traces"] - before["traces"] == 1
-    kinds = {loop.kind for loop in loops.values()}
-    assert compiled_build.COUNTS["libraries"] - before["libraries"] == (1 if "c" in kinds else 0)
-    assert len({str(loop.system.functions.library) for loop in loops.values()}) == 1
     assert [loop.timings["cached"] for loop in loops.values()] == [False, True, True, True]
+    # the library holds what the variants asked for so far: "state" and False call
+    # nothing log=True's lacks; the exposure adds a function (the union is built once,
+    # and serves log=True from then on)
+    c = "c" in {loop.kind for loop in loops.values()}
+    assert compiled_build.COUNTS["libraries"] - before["libraries"] == (2 if c else 0)
+    libraries = [str(loop.system.functions.library) for loop in loops.values()]
+    assert len(set(libraries[:3])) == 1 and str(again.system.functions.library) == libraries[3]
     for v, ports in variants.items():
         system = loops[v].system
         assert [system.get_output_port(i).get_name()
@@ -65,7 +69,7 @@ def test_every_logging_and_exposure_variant_shares_one_trace_and_library(tmp_pat
     rctx.SetTime(0.3)
     rctx.SetContinuousState(x)
     expected = ref.reference_diagram.EvalTimeDerivatives(rctx).CopyToVector()
-    got = [_derivatives(loop, x, 0.3) for loop in loops.values()]
+    got = [_derivatives(loop, x, 0.3) for loop in list(loops.values()) + [again]]
     for g in got[1:]:
         assert np.array_equal(g, got[0])
     assert np.max(np.abs(got[0] - expected)) <= 1e-12 * max(1.0, np.max(np.abs(expected)))
@@ -126,3 +130,18 @@ def test_an_output_that_cannot_be_traced_matters_only_when_asked_for(tmp_path, m
         compile_loop(make, key="probe loop", expose=[("probe", "branchy")])
     with pytest.raises(CompileError, match="no block named 'nobody'"):
         compile_loop(make, key="probe loop", expose=[("nobody", "y")])
+
+
+def test_a_library_of_some_functions_has_their_text():
+    """select_c keeps each function's text: all of them give the source back."""
+    from se3drake.run.codegen import select_c
+    from se3drake.run.compiled_trace import trace
+    sc = load_scenario(FIG5_2)
+    plan, c, _ = trace(build(sc).diagram, progress=False, every_output=True)
+    names = [f["name"] for f in plan["functions"]]
+    assert names[0] == "derivatives" and len(names) > 3
+    assert select_c(c, names) == c
+    part = select_c(c, [names[0], names[2]])
+    assert part.count("\nint ") == 2 and part.endswith(c[c.index("/* The nearest"):])
+    with pytest.raises(ValueError, match="no generated function"):
+        select_c(c, ["nothing"])

@@ -25,6 +25,7 @@ No Drake systems here: :mod:`se3drake.run.compiled` traces a Diagram into a Prog
 from __future__ import annotations
 
 import math
+import re
 import sys
 
 import pydrake.symbolic as sym
@@ -409,6 +410,39 @@ def emit_c(program, functions):
                        "if (!isfinite(y[k])) { g[0] = k; return -1; }")
         out += ["  return 0;", "}", ""]
     return "\n".join(out)
+
+
+def select_c(source: str, names) -> str:
+    """The C of :func:`emit_c` (and whatever follows it: the projections) with only the
+    functions ``names``, in that order: the same text for each function, so a library of
+    some of a program's functions computes what the library of all of them does.
+
+    Raises:
+        ProgramError: a name that is not a function of ``source``."""
+    head, blocks, pending, current, last = [], {}, [], None, None
+    for line in source.split("\n"):
+        if current is not None:
+            blocks[current].append(line)
+            if line == "}":
+                current = None
+            continue
+        m = _FUNCTION_LINE.match(line)
+        if m is None:
+            (pending if blocks else head).append(line)
+            continue
+        if last is not None:               # the blank line after a function is its own
+            blocks[last] += pending
+            pending = []
+        current = last = m.group(1)
+        blocks[current] = [line]
+    tail = pending
+    missing = [n for n in names if n not in blocks]
+    if missing:
+        raise ProgramError(f"no generated function {', '.join(missing)}")
+    return "\n".join(head + [line for n in names for line in blocks[n]] + tail)
+
+
+_FUNCTION_LINE = re.compile(r"^int (\w+)\(const double\* z, double\* y, double\* g\) \{$")
 
 
 #: so3_project(x, offsets...) and the quaternion normalisation used after each step.

@@ -49,11 +49,13 @@ constants: 0, 1 or not finite) and a digest of the package's source, so a second
 of the same scenario, or of one that differs only in those values, neither traces nor
 compiles.  The loggers are no part of the key nor of the trace: it is the loop's
 without them, with a function for every output, so every logging and exposure variant
-of a loop (``log=True``, ``"state"``, ``False``, any ``expose`` list) shares one trace
-and one library, and each variant's compiled block declares the ports it is read
-through and calls their functions only
-(:func:`~se3drake.run.compiled_trace.variant_plan`; the derivative function is the
-same in all of them, the other outputs are functions of their own).  A loop built from a cached trace is checked against its plain Diagram (the
+of a loop (``log=True``, ``"state"``, ``False``, any ``expose`` list) shares one trace,
+and each variant's compiled block declares the ports it is read through and calls
+their functions only (:func:`~se3drake.run.compiled_trace.variant_plan`; the derivative
+function is the same in all of them, the other outputs are functions of their own).
+The library holds the functions the structure's variants have asked for so far
+(:func:`_library_functions`): a loop built in one variant compiles no more than it
+calls, and the variants that ask for nothing new share its library.  A loop built from a cached trace is checked against its plain Diagram (the
 derivatives and the compiled outputs at a perturbed state, at two times): if a number
 the key left out was not a parameter after all, the loop is traced again (the key
 is the caller's promise; the check keeps a broken promise from giving wrong numbers).
@@ -78,6 +80,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from se3drake.core._system import SingularConfigurationError, describe_state
+from se3drake.run.codegen import select_c
 from se3drake.run.compiled_build import (
     FORMAT_VERSION,
     CompileError,
@@ -457,13 +460,38 @@ def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, re
             _TRACES[memo] = data
     plan, c_source, py_source = data
     view = variant_plan(plan, ref_diagram, expose)
+    names = set(_library_functions(plan, view, kh) if every else
+                [f["name"] for f in plan["functions"]])
+    library = dict(plan, functions=[f for f in plan["functions"] if f["name"] in names])
     t0 = time.perf_counter()
-    fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c, progress=progress)
+    fns = _Functions(library, select_c(c_source, [f["name"] for f in library["functions"]]),
+                     py_source, prefer_c=prefer_c, progress=progress)
     timings["compile_s"] = time.perf_counter() - t0
     note_miss("loop", f"{cache_dir()} {kh} "
               f"{hashlib.sha256(json.dumps([o['name'] for o in view['outputs']]).encode()).hexdigest()[:10]} "
               f"{'cached' if timings['cached'] else 'traced'}")
     return view, fns, timings
+
+
+def _library_functions(plan, view, kh) -> list:
+    """The functions of the library the variant ``view`` of the structure ``plan`` (trace
+    key ``kh``) runs on: every function a variant of this structure has asked for so far
+    (``functions_<kh>.json`` in the cache folder), these included.  So a loop built
+    in one variant compiles the functions it calls and no more, and a variant that asks
+    for nothing new (``log=False`` after ``log=True``) finds its library built; one that
+    does builds the union, which serves every variant seen.  (Two processes adding
+    different functions at once: one of the unions is kept, the other is built again
+    when asked for; no result depends on it.)"""
+    needed = {f["name"] for f in view["functions"]}
+    index = cache_dir() / f"functions_{kh}.json"
+    try:
+        known = set(json.loads(index.read_text()))
+    except (OSError, ValueError):
+        known = set()
+    if not needed <= known:
+        known |= needed
+        _atomic_write(index, json.dumps(sorted(known)).encode())
+    return [f["name"] for f in plan["functions"] if f["name"] in known]
 
 
 def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = None,

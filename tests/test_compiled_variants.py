@@ -145,3 +145,34 @@ def test_a_library_of_some_functions_has_their_text():
     assert part.count("\nint ") == 2 and part.endswith(c[c.index("/* The nearest"):])
     with pytest.raises(ValueError, match="no generated function"):
         select_c(c, ["nothing"])
+
+
+def test_two_builds_of_one_cold_loop_at_once_trace_and_compile_it_once(tmp_path,
+                                                                       monkeypatch):
+    """The cache is shared by processes and threads (the suite's workers, a study's
+    pool): a second build of a loop that is being traced waits for it (a file lock),
+    then reads it, instead of tracing and compiling it again."""
+    import threading
+    import time
+    from se3drake.run import compiled
+    monkeypatch.setenv("SE3DRAKE_CACHE_DIR", str(tmp_path / "cache"))
+    sc = load_scenario(FIG5_2)
+    traced, plain = [], compiled.trace
+
+    def slow_trace(*args, **kwargs):          # both builds are in the trace at once
+        traced.append(1)
+        time.sleep(0.5)
+        return plain(*args, **kwargs)
+    monkeypatch.setattr(compiled, "trace", slow_trace)
+    before = compiled_build.COUNTS["libraries"]
+    loops = []
+    threads = [threading.Thread(target=lambda: loops.append(compiled_loop(sc, log=log)))
+               for log in (True, True)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert len(loops) == 2 and len(traced) == 1
+    assert sorted(loop.timings["cached"] for loop in loops) == [False, True]
+    if "c" in {loop.kind for loop in loops}:
+        assert compiled_build.COUNTS["libraries"] - before == 1

@@ -60,7 +60,8 @@ derivatives and the compiled outputs at a perturbed state, at two times): if a n
 the key left out was not a parameter after all, the loop is traced again (the key
 is the caller's promise; the check keeps a broken promise from giving wrong numbers).
 Files are written to a temporary name and renamed into place (concurrent workers are
-safe).
+safe), and a trace or a library another process is building is waited for, not built
+again (a lock file beside it: :func:`~se3drake.run.compiled_build.file_lock`).
 
 The compiled block is float-only by nature (it is machine code); ``Linearize`` and
 every analysis keep using the scalar-generic Diagram.
@@ -72,6 +73,7 @@ import hashlib
 import json
 import threading
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple
@@ -87,6 +89,7 @@ from se3drake.run.compiled_build import (
     _atomic_write,
     _Functions,
     cache_dir,
+    file_lock,
     note_miss,
     source_digest,
 )
@@ -415,6 +418,21 @@ def _logged_and_exposed(diagram, expose) -> list:
     return [logged, list(map(list, expose))]
 
 
+def _read_trace(entry):
+    """(plan, C, Python) of a trace file of the cache, or None (missing, or of an older
+    format: removed)."""
+    if not entry.exists():
+        return None
+    try:
+        d = json.loads(entry.read_text())
+        if d["plan"].get("format") != FORMAT_VERSION:
+            raise ValueError("old format")
+        return d["plan"], d["c"], d["python"]
+    except (ValueError, KeyError, OSError):
+        entry.unlink(missing_ok=True)
+        return None
+
+
 def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, retrace=False,
                    every_output=True):
     """(plan, functions, timings) of the reference diagram: its trace from the caches
@@ -423,36 +441,35 @@ def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, re
 
     With a key and ``every_output`` (compile_loop's), the trace is the structure's: every
     output of the compiled blocks, keyed by ``key`` and the layout only, so every
-    logging and exposure variant of a loop shares one trace and one library
+    logging and exposure variant of a loop shares one trace
     (:func:`~se3drake.run.compiled_trace.trace`); the plan returned is the diagram's view
-    of it (:func:`~se3drake.run.compiled_trace.variant_plan`).  Otherwise the trace has
-    the outputs this diagram's loggers read and ``expose`` (in the key)."""
+    of it (:func:`~se3drake.run.compiled_trace.variant_plan`) and its library holds
+    the functions :func:`_library_functions` gives.  Otherwise the trace has the outputs this diagram's
+    loggers read and ``expose`` (in the key).  A trace or a library being built by
+    another process is waited for, not built twice (:func:`file_lock`)."""
     timings = {"cached": False, "trace_s": 0.0, "compile_s": 0.0}
     every = key is not None and every_output
     entry = kh = data = None
+    traced = False
     if key is not None:
         outputs = "every output" if every else _logged_and_exposed(ref_diagram, expose)
         kh = hashlib.sha256(json.dumps([key, outputs, source_digest(),
                                         layout]).encode()).hexdigest()[:24]
         entry = cache_dir() / f"trace_{kh}.json"
         memo = (str(cache_dir()), kh)
-        data = None if retrace else _TRACES.get(memo)
-        if data is None and not retrace and entry.exists():
-            try:
-                d = json.loads(entry.read_text())
-                data = d["plan"], d["c"], d["python"]
-                if data[0].get("format") != FORMAT_VERSION:
-                    raise ValueError("old format")
-            except (ValueError, KeyError, OSError):
-                entry.unlink(missing_ok=True)
-                data = None
-        timings["cached"] = data is not None
+        data = None if retrace else (_TRACES.get(memo) or _read_trace(entry))
     if data is None:
-        data = trace(ref_diagram, expose, progress=progress, layout=layout, every_output=every)
-        timings["trace_s"] = data[0]["trace_s"]
-        if entry is not None:
-            _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
-                                             "python": data[2]}).encode())
+        with file_lock(entry) if entry is not None else nullcontext():
+            # (another process may have traced it while this one waited)
+            data = None if retrace or entry is None else _read_trace(entry)
+            if data is None:
+                data = trace(ref_diagram, expose, progress=progress, layout=layout,
+                             every_output=every)
+                timings["trace_s"], traced = data[0]["trace_s"], True
+                if entry is not None:
+                    _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
+                                                     "python": data[2]}).encode())
+    timings["cached"] = entry is not None and not traced
     if kh is not None:
         with _TRACES_LOCK:                 # (Dask runs tasks in threads)
             if len(_TRACES) >= _MAX_TRACES and memo not in _TRACES:

@@ -11,12 +11,18 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
 import pydrake
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock (each process builds its own)
+    fcntl = None
 
 from se3drake.core.files import PACKAGE_DIR
 from se3drake.core.progress import PhaseProgress
@@ -75,6 +81,25 @@ def _atomic_write(path: Path, data: bytes):
         raise
 
 
+@contextmanager
+def file_lock(path: Path):
+    """Hold an exclusive lock on ``<path>.lock`` while a file of the cache is built: a
+    second process (or thread) building the same file waits, then finds it built
+    instead of building it again (the test suite's workers, a study's worker pool on
+    a cold cache).  Files are still written atomically; without ``fcntl`` there is no
+    lock."""
+    if fcntl is None:  # pragma: no cover
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(f"{path}.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 _SOURCE_DIGEST = None
 
 
@@ -114,7 +139,12 @@ def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path
     lib = cache_dir() / f"loop_{key}.so"
     if lib.exists():
         return lib
-    lib.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(lib):
+        return lib if lib.exists() else _compile(source, cc, lib, progress)
+
+
+def _compile(source, cc, lib, progress) -> Optional[Path]:
+    """Compile ``source`` with ``cc`` into ``lib`` (a temporary name renamed into place)."""
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
         c = Path(tmp) / "loop.c"
         c.write_text(source)

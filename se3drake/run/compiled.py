@@ -484,9 +484,11 @@ def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, re
     fns = _Functions(library, select_c(c_source, [f["name"] for f in library["functions"]]),
                      py_source, prefer_c=prefer_c, progress=progress)
     timings["compile_s"] = time.perf_counter() - t0
+    outs = [o["name"] for o in view["outputs"]]
     note_miss("loop", f"{cache_dir()} {kh} "
-              f"{hashlib.sha256(json.dumps([o['name'] for o in view['outputs']]).encode()).hexdigest()[:10]} "
-              f"{'cached' if timings['cached'] else 'traced'}")
+              f"{hashlib.sha256(json.dumps(outs).encode()).hexdigest()[:10]} "
+              f"{'cached' if timings['cached'] else 'traced'} {','.join(outs) or '-'} "
+              f"{len(fns.names)}")
     return view, fns, timings
 
 

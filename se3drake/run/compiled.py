@@ -14,8 +14,9 @@ on 3-vectors).  :func:`compile_loop` keeps every law written once and generic: i
    and its manifold projections (``manifold_projections()``);
 3. hash-conses all of it into one straight-line :class:`~se3drake.run.codegen.Program`
    (a block's input variables stand for the upstream block's output nodes), and
-   emits one function for the loop's time derivatives and one per output port the
-   rest of the diagram reads (loggers, sampled sensors, sample-and-hold);
+   emits one function for the loop's time derivatives and one per output port of
+   the compiled blocks (without a cache key: per port the rest of the diagram reads,
+   loggers, sampled sensors, sample-and-hold, and per port asked for);
 4. compiles the C with the system's compiler and loads it through cffi, or, with no
    compiler, ``exec``-s the same program as Python (a one-line notice says so);
 5. puts one :class:`CompiledLoopSystem` in place of the compiled leaves in a fresh
@@ -46,12 +47,21 @@ and the values of the run-time parameters, :func:`se3drake.run.simulate.scenario
 the parameter layout of the blocks built (names, shapes, and which entries are
 constants: 0, 1 or not finite) and a digest of the package's source, so a second run
 of the same scenario, or of one that differs only in those values, neither traces nor
-compiles.  A loop built from a cached trace is checked against its plain Diagram (the
+compiles.  The loggers are no part of the key nor of the trace: it is the loop's
+without them, with a function for every output, so every logging and exposure variant
+of a loop (``log=True``, ``"state"``, ``False``, any ``expose`` list) shares one trace,
+and each variant's compiled block declares the ports it is read through and calls
+their functions only (:func:`~se3drake.run.compiled_trace.variant_plan`; the derivative
+function is the same in all of them, the other outputs are functions of their own).
+The library holds the functions the structure's variants have asked for so far
+(:func:`_library_functions`): a loop built in one variant compiles no more than it
+calls, and the variants that ask for nothing new share its library.  A loop built from a cached trace is checked against its plain Diagram (the
 derivatives and the compiled outputs at a perturbed state, at two times): if a number
 the key left out was not a parameter after all, the loop is traced again (the key
 is the caller's promise; the check keeps a broken promise from giving wrong numbers).
 Files are written to a temporary name and renamed into place (concurrent workers are
-safe).
+safe), and a trace or a library another process is building is waited for, not built
+again (a lock file beside it: :func:`~se3drake.run.compiled_build.file_lock`).
 
 The compiled block is float-only by nature (it is machine code); ``Linearize`` and
 every analysis keep using the scalar-generic Diagram.
@@ -63,6 +73,7 @@ import hashlib
 import json
 import threading
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple
@@ -71,12 +82,15 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from se3drake.core._system import SingularConfigurationError, describe_state
+from se3drake.run.codegen import select_c
 from se3drake.run.compiled_build import (
     FORMAT_VERSION,
     CompileError,
     _atomic_write,
     _Functions,
     cache_dir,
+    file_lock,
+    note_miss,
     source_digest,
 )
 from se3drake.run.compiled_params import (
@@ -88,7 +102,14 @@ from se3drake.run.compiled_params import (
     parameter_vector_of,
     set_named,
 )
-from se3drake.run.compiled_trace import block_label, kept_block, trace
+from se3drake.run.compiled_trace import (
+    block_label,
+    is_logger,
+    kept_block,
+    structural_systems,
+    trace,
+    variant_plan,
+)
 
 
 # -- the compiled block ---------------------------------------------------------------
@@ -391,57 +412,117 @@ _TRACES_LOCK = threading.Lock()
 
 
 def _reference(make):
-    """(handle, diagram, parameter layout) of the plain loop ``make`` builds."""
+    """(handle, diagram, parameter layout of its structural blocks) of the plain loop
+    ``make`` builds."""
     b = DiagramBuilder()
     ref = make(b)
     diagram = b.Build()
-    systems = list(diagram.GetSystems())
+    systems = structural_systems(diagram)
     return ref, diagram, parameter_layout(systems, [kept_block(s) for s in systems])
 
 
-def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, retrace=False):
+def _logged_and_exposed(diagram, expose) -> list:
+    """What a trace of ``diagram`` alone gives beyond the kept blocks' inputs: the
+    signals its loggers read (``block.port``) and ``expose`` (part of such a trace's key)."""
+    logged = sorted({f"{src.get_name()}.{src.get_output_port(int(p)).get_name()}"
+                     for (sink, _), (src, p) in diagram.connection_map().items()
+                     if is_logger(sink)})
+    return [logged, list(map(list, expose))]
+
+
+def _read_trace(entry):
+    """(plan, C, Python) of a trace file of the cache, or None (missing, or of an older
+    format: removed)."""
+    if not entry.exists():
+        return None
+    try:
+        d = json.loads(entry.read_text())
+        if d["plan"].get("format") != FORMAT_VERSION:
+            raise ValueError("old format")
+        return d["plan"], d["c"], d["python"]
+    except (ValueError, KeyError, OSError):
+        entry.unlink(missing_ok=True)
+        return None
+
+
+def _load_or_trace(ref_diagram, layout, key, expose, prefer_c, progress=None, retrace=False,
+                   every_output=True):
     """(plan, functions, timings) of the reference diagram: its trace from the caches
     (in memory, then on disk) when ``key`` is given and ``retrace`` is not, else traced
-    (and stored)."""
+    (and stored).
+
+    With a key and ``every_output`` (compile_loop's), the trace is the structure's: every
+    output of the compiled blocks, keyed by ``key`` and the layout only, so every
+    logging and exposure variant of a loop shares one trace
+    (:func:`~se3drake.run.compiled_trace.trace`); the plan returned is the diagram's view
+    of it (:func:`~se3drake.run.compiled_trace.variant_plan`) and its library holds
+    the functions :func:`_library_functions` gives.  Otherwise the trace has the outputs this diagram's
+    loggers read and ``expose`` (in the key).  A trace or a library being built by
+    another process is waited for, not built twice (:func:`file_lock`)."""
     timings = {"cached": False, "trace_s": 0.0, "compile_s": 0.0}
+    every = key is not None and every_output
     entry = kh = data = None
+    traced = False
     if key is not None:
-        kh = hashlib.sha256(json.dumps([key, list(map(list, expose)), source_digest(),
+        outputs = "every output" if every else _logged_and_exposed(ref_diagram, expose)
+        kh = hashlib.sha256(json.dumps([key, outputs, source_digest(),
                                         layout]).encode()).hexdigest()[:24]
         entry = cache_dir() / f"trace_{kh}.json"
         memo = (str(cache_dir()), kh)
-        data = None if retrace else _TRACES.get(memo)
-        if data is None and not retrace and entry.exists():
-            try:
-                d = json.loads(entry.read_text())
-                data = d["plan"], d["c"], d["python"]
-                if data[0].get("format") != FORMAT_VERSION:
-                    raise ValueError("old format")
-            except (ValueError, KeyError, OSError):
-                entry.unlink(missing_ok=True)
-                data = None
-        timings["cached"] = data is not None
+        data = None if retrace else (_TRACES.get(memo) or _read_trace(entry))
     if data is None:
-        data = trace(ref_diagram, expose, progress=progress, layout=layout)
-        timings["trace_s"] = data[0]["trace_s"]
-        if entry is not None:
-            _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
-                                             "python": data[2]}).encode())
+        with file_lock(entry) if entry is not None else nullcontext():
+            # (another process may have traced it while this one waited)
+            data = None if retrace or entry is None else _read_trace(entry)
+            if data is None:
+                data = trace(ref_diagram, expose, progress=progress, layout=layout,
+                             every_output=every)
+                timings["trace_s"], traced = data[0]["trace_s"], True
+                if entry is not None:
+                    _atomic_write(entry, json.dumps({"plan": data[0], "c": data[1],
+                                                     "python": data[2]}).encode())
+    timings["cached"] = entry is not None and not traced
     if kh is not None:
         with _TRACES_LOCK:                 # (Dask runs tasks in threads)
             if len(_TRACES) >= _MAX_TRACES and memo not in _TRACES:
                 _TRACES.pop(next(iter(_TRACES)))
             _TRACES[memo] = data
     plan, c_source, py_source = data
-    names = [s.get_name() for s in ref_diagram.GetSystems()]
-    types = [type(s).__name__ for s in ref_diagram.GetSystems()]
-    if types != plan["system_types"] or len(names) != len(plan["system_names"]):
-        raise CompileError("compile_loop: the cached trace does not fit the loop "
-                           "(delete the cache folder)")
+    view = variant_plan(plan, ref_diagram, expose)
+    names = set(_library_functions(plan, view, kh) if every else
+                [f["name"] for f in plan["functions"]])
+    library = dict(plan, functions=[f for f in plan["functions"] if f["name"] in names])
     t0 = time.perf_counter()
-    fns = _Functions(plan, c_source, py_source, prefer_c=prefer_c, progress=progress)
+    fns = _Functions(library, select_c(c_source, [f["name"] for f in library["functions"]]),
+                     py_source, prefer_c=prefer_c, progress=progress)
     timings["compile_s"] = time.perf_counter() - t0
-    return plan, fns, timings
+    outs = [o["name"] for o in view["outputs"]]
+    note_miss("loop", f"{cache_dir()} {kh} "
+              f"{hashlib.sha256(json.dumps(outs).encode()).hexdigest()[:10]} "
+              f"{'cached' if timings['cached'] else 'traced'} {','.join(outs) or '-'} "
+              f"{len(fns.names)}")
+    return view, fns, timings
+
+
+def _library_functions(plan, view, kh) -> list:
+    """The functions of the library the variant ``view`` of the structure ``plan`` (trace
+    key ``kh``) runs on: every function a variant of this structure has asked for so far
+    (``functions_<kh>.json`` in the cache folder), these included.  So a loop built
+    in one variant compiles the functions it calls and no more, and a variant that asks
+    for nothing new (``log=False`` after ``log=True``) finds its library built; one that
+    does builds the union, which serves every variant seen.  (Two processes adding
+    different functions at once: one of the unions is kept, the other is built again
+    when asked for; no result depends on it.)"""
+    needed = {f["name"] for f in view["functions"]}
+    index = cache_dir() / f"functions_{kh}.json"
+    try:
+        known = set(json.loads(index.read_text()))
+    except (OSError, ValueError):
+        known = set()
+    if not needed <= known:
+        known |= needed
+        _atomic_write(index, json.dumps(sorted(known)).encode())
+    return [f["name"] for f in plan["functions"] if f["name"] in known]
 
 
 def compile_loop(make: Callable[[DiagramBuilder], Any], *, key: Optional[str] = None,

@@ -10,12 +10,19 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
+from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
 import pydrake
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no lock (each process builds its own)
+    fcntl = None
 
 from se3drake.core.files import PACKAGE_DIR
 from se3drake.core.progress import PhaseProgress
@@ -29,6 +36,23 @@ FORMAT_VERSION = 7
 #: what this process has done: ``traces`` (loops traced), ``libraries`` (C compilations
 #: run; a library found in the cache is not counted).  For studies' reports and tests.
 COUNTS = {"traces": 0, "libraries": 0}
+
+
+def note_miss(kind: str, what: str):
+    """With ``$SE3DRAKE_CACHE_LOG`` set to a file, append one line to it for each trace,
+    C compilation or compiled-loop request (``kind``): the time, the process, the
+    kind and ``what`` (one ``write`` of one line, so processes sharing the file, such
+    as the test suite's workers, do not mix their lines).  For measuring how often a
+    run misses the caches; nothing is written without the variable."""
+    path = os.environ.get("SE3DRAKE_CACHE_LOG")
+    if not path:
+        return
+    line = f"{time.time():.3f} {os.getpid()} {kind} {what}\n".encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+    finally:
+        os.close(fd)
 
 
 class CompileError(RuntimeError):
@@ -55,6 +79,25 @@ def _atomic_write(path: Path, data: bytes):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+@contextmanager
+def file_lock(path: Path):
+    """Hold an exclusive lock on ``<path>.lock`` while a file of the cache is built: a
+    second process (or thread) building the same file waits, then finds it built
+    instead of building it again (the test suite's workers, a study's worker pool on
+    a cold cache).  Files are still written atomically; without ``fcntl`` there is no
+    lock."""
+    if fcntl is None:  # pragma: no cover
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(f"{path}.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 _SOURCE_DIGEST = None
@@ -96,12 +139,18 @@ def build_library(source: str, progress: Optional[bool] = None) -> Optional[Path
     lib = cache_dir() / f"loop_{key}.so"
     if lib.exists():
         return lib
-    lib.parent.mkdir(parents=True, exist_ok=True)
+    with file_lock(lib):
+        return lib if lib.exists() else _compile(source, cc, lib, progress)
+
+
+def _compile(source, cc, lib, progress) -> Optional[Path]:
+    """Compile ``source`` with ``cc`` into ``lib`` (a temporary name renamed into place)."""
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
         c = Path(tmp) / "loop.c"
         c.write_text(source)
         so = Path(tmp) / "loop.so"
         COUNTS["libraries"] += 1
+        note_miss("compile", f"{lib.name} {len(source)}")
         shown = PhaseProgress("compiling the loop", progress=progress)
         what = f"{len(source) / 1e3:.0f} kB of generated C with {Path(cc).name}"
         proc = subprocess.Popen([cc, *C_FLAGS, "-o", str(so), str(c), "-lm"],

@@ -30,7 +30,7 @@ from se3drake.run.batch_c import RUNNER_DECL, runner_source
 
 
 #: bump when the plan's layout or the generator changes (invalidates the caches).
-FORMAT_VERSION = 7
+FORMAT_VERSION = 8
 
 
 #: what this process has done: ``traces`` (loops traced), ``libraries`` (C compilations

@@ -303,9 +303,9 @@ def test_attitudes_are_computed_on_first_read_and_are_rotations():
     equal to ``plant.rotation_from_state`` row by row."""
     sc = load_scenario(ROOT / "diagrams/thesis/fig5_6_quaternion_upside_down.yaml")
     res = run(sc, duration=2.0, progress=False)
-    assert "R" not in res.__dict__ and callable(res.extra["rotations"])
+    assert "R" not in res.__dict__ and callable(res.rotations)
     R = res.R
-    assert "rotations" not in res.extra and res.R is R       # computed once, then kept
+    assert res.rotations is None and res.R is R       # computed once, then kept
     plant = LoopRunner(sc).plant
     for k in (0, len(res.t) // 2, -1):
         assert np.array_equal(R[k], np.asarray(plant.rotation_from_state(res.state[k])))

@@ -225,9 +225,9 @@ class RunResult:
         t: sample times (N,).
         state: native plant states (N, n).
         x, v: position and velocity (N, 3).
-        R: attitude (N, 3, 3); a run may give it as ``None`` with
-            ``extra["rotations"]`` a function of no argument, and then it is computed
-            on first read (:func:`_collect`: the run itself does not pay for it).
+        R: attitude (N, 3, 3); a run may give it as ``None`` with ``rotations`` a
+            function of no argument, and then it is computed on first read
+            (:func:`_collect`: the run itself does not pay for it).
         Omega: body angular velocity (N, 3).
         u: control (N, 4) = (u1, tau1, tau2, tau3).
         wall_time_s: wall-clock time of the integration.
@@ -259,18 +259,20 @@ class RunResult:
     #: ``compiled`` (the compiled integrator, :mod:`se3drake.run.compiled_run`) or
     #: ``drake`` (Drake's Simulator): what stepped the loop.
     stepper: str = "drake"
+    #: R's maker when R is given as None (the class doc).
+    rotations: Optional[Any] = field(default=None, repr=False, compare=False)
 
     def __post_init__(self):
-        if self.R is None and callable(self.extra.get("rotations")):
+        if self.R is None and callable(self.rotations):
             del self.R                   # read through __getattr__, once
 
     def __getattr__(self, name):
         # Only called for a missing attribute: R given lazily (see the class doc).
-        if name == "R":
-            make = self.__dict__.get("extra", {}).pop("rotations", None)
-            if make is not None:
-                self.R = make()
-                return self.R
+        make = self.__dict__.get("rotations")
+        if name == "R" and make is not None:
+            self.R = make()
+            self.rotations = None
+            return self.R
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
 
@@ -396,9 +398,9 @@ def _collect(scenario, runner, logs, steps, loop, wall):
     def attitudes():
         with np.errstate(all="ignore"):  # a diverged run's last samples may overflow
             return rotations(plant, S)
-    extra["rotations"] = attitudes       # R on first read: the run does not pay for it
+    # R on first read: the run does not pay for it
     return RunResult(scenario, t, S, S[:, 0:3], S[:, 3:6], None, S[:, 6 + na:9 + na], U, wall,
-                     int(steps), loop, extra, runner.backend)
+                     int(steps), loop, extra, runner.backend, rotations=attitudes)
 
 
 def rotations(plant, S) -> np.ndarray:

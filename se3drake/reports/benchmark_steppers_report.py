@@ -95,14 +95,22 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
                      f"{r['bare_x_real_time']:,.0f} | {r['first_x_real_time']:,.0f} | "
                      f"{r['compiled_over_bare']:.2f} | {'yes' if r['same'] else 'NO'} | "
                      f"{_met(r['compiled_x_real_time'], r['target'])} |")
-        worst = max((r["compiled_over_bare"] for r in runs if "skipped" not in r),
-                    default=float("nan"))
-        L += ["", f"*compiled / bare* at most {worst:.2f} (target: within 20 %, "
-              f"{'met' if worst <= 1.2 else 'not met'}).  What it is: the Python of a call "
-              "around the C run (the initial state set by the loop's own helpers, the "
-              "RunResult; its attitudes R are computed from the logged states on first "
-              "read, as the Drake path computes them, so a run that does not read them "
-              "does not pay for them).  *first* pays for building the diagrams and "
+        done = [r for r in runs if "skipped" not in r]
+        worst = max((r["compiled_over_bare"] for r in done), default=float("nan"))
+        over = [1e3 * r["duration_s"] * (1 / r["compiled_x_real_time"]
+                                         - 1 / r["bare_x_real_time"]) for r in done]
+        bare = [1e3 * r["duration_s"] / r["bare_x_real_time"] for r in done]
+        met = [r["scenario"] for r in done if r["compiled_over_bare"] <= 1.2]
+        L += ["", f"*compiled / bare* at most {worst:.2f} (target: within 20 %: "
+              f"{'met' if len(met) == len(done) else f'met on {len(met)} of {len(done)}'})."
+              f"  What it is: a call's Python around the C run, {min(over, default=0):.2f} "
+              f"to {max(over, default=0):.2f} ms a call whatever the run's length (the "
+              "initial state set by the loop's own helpers, the kept stepper found by "
+              "comparing the scenario, the watch's numbers, the RunResult; its attitudes R "
+              "are computed from the logged states on first read, so a run that does not "
+              "read them does not pay for them), against the bare C runs' "
+              f"{min(bare, default=0):.2f} to {max(bare, default=0):.2f} ms: the shortest "
+              "runs have the largest ratio.  *first* pays for building the diagrams and "
               "loading the library.", ""]
     ch6 = study.get("chapter6")
     if ch6:

@@ -8,19 +8,11 @@ from __future__ import annotations
 import math
 from typing import Any, Dict, List
 
-from se3drake.reports.robustness_report import _figure, _save
+from se3drake.reports.robustness_report import bracket_text as _bracket, _figure, _save
 from se3drake.studies.robustness_integral import VARIANTS, variant_entries
 
 #: The price figure, beside the record's (``figures/``).
 PRICE_FIGURE = "robustness_integral_price.png"
-
-
-def _bracket(ch, nd=3):
-    if ch["status"] == "bracketed":
-        return f"{ch['converged_up_to']:.{nd}f} – {ch['first_failure']:.{nd}f}"
-    if ch["status"] == "fails at nominal":
-        return "fails at nominal"
-    return f"no failure up to {ch['converged_up_to']:.{nd}f}"
 
 
 def _against(ch, value) -> str:

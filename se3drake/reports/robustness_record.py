@@ -21,17 +21,10 @@ from se3drake.reports.robustness_integral import (
     integral_sections,
     plot_price,
 )
-from se3drake.reports.robustness_report import DEFAULT_NAME, FIGURES, _figure, _save
+from se3drake.reports.robustness_report import (DEFAULT_NAME, FIGURES, _figure, _save,
+                                              bracket_text as _bracket)
 from se3drake.studies.robustness_predictions import corrected_offset, steady_offset
 from se3drake.studies.robustness_record import _law_of, _scenario_of, record_study
-
-
-def _bracket(ch, nd=3):
-    if ch["status"] == "bracketed":
-        return f"{ch['converged_up_to']:.{nd}f} – {ch['first_failure']:.{nd}f}"
-    if ch["status"] == "fails at nominal":
-        return "fails at nominal"
-    return f"no failure up to {ch['converged_up_to']:.{nd}f}"
 
 
 def _agreement(ch, value) -> str:

@@ -46,6 +46,16 @@ DEFAULT_NAME = "robustness.md"
 FIGURES = ("robustness_wind.png", "robustness_mass.png")
 
 
+
+def bracket_text(ch, nd=3) -> str:
+    """A threshold chain's bracket as the records print it: ``converged up to –
+    first failure``, or why there is none."""
+    if ch["status"] == "bracketed":
+        return f"{ch['converged_up_to']:.{nd}f} – {ch['first_failure']:.{nd}f}"
+    if ch["status"] == "fails at nominal":
+        return "fails at nominal"
+    return f"no failure up to {ch['converged_up_to']:.{nd}f}"
+
 def _fmt(v, nd=3):
     if v is None:
         return "–"

@@ -100,6 +100,20 @@ def structural_systems(diagram) -> list:
     return [s for s in diagram.GetSystems() if not is_logger(s)]
 
 
+def _add_exposed(wanted, expose, index, kept, systems):
+    """Append to ``wanted`` the (block, port) of every ``(block name, port name)`` of
+    ``expose`` that a compiled block computes (a kept block's output is its own)."""
+    for bname, pname in expose:
+        if bname not in index:
+            raise CompileError(f"compile_loop: no block named {bname!r} to expose")
+        ks = index[bname]
+        if kept[ks]:
+            continue
+        ps = int(systems[ks].GetOutputPort(pname).get_index())
+        if (ks, ps) not in wanted:
+            wanted.append((ks, ps))
+
+
 def trace(diagram, expose: Sequence[Tuple[str, str]] = (), progress: Optional[bool] = None,
           layout: Optional[List[dict]] = None,
           every_output: bool = False) -> Tuple[dict, str, str]:
@@ -289,15 +303,7 @@ def _trace(diagram, expose, progress, layout, every_output):
                     optional.add((ks, ps))
     else:
         wanted += [w for w in sorted(set(logged)) if not kept[w[0]] and w not in wanted]
-        for bname, pname in expose:
-            if bname not in index:
-                raise CompileError(f"compile_loop: no block named {bname!r} to expose")
-            ks = index[bname]
-            if kept[ks]:
-                continue
-            ps = int(systems[ks].GetOutputPort(pname).get_index())
-            if (ks, ps) not in wanted:
-                wanted.append((ks, ps))
+        _add_exposed(wanted, expose, index, kept, systems)
     outputs, unavailable = [], {}
     state_nodes = [prog.nodes.index(("in", 1 + i)) for i in range(n)]
     shown.label, shown.total = "compiling the loop: outputs", len(wanted)
@@ -437,15 +443,7 @@ def variant_plan(plan: dict, diagram, expose: Sequence[Tuple[str, str]] = ()) ->
     for (k, p), (ks, ps) in sorted(conn.items()):
         if kept[k] and not kept[ks] and (ks, ps) not in wanted:
             wanted.append((ks, ps))
-    for bname, pname in expose:
-        if bname not in index:
-            raise CompileError(f"compile_loop: no block named {bname!r} to expose")
-        ks = index[bname]
-        if kept[ks]:
-            continue
-        ps = int(systems[ks].GetOutputPort(pname).get_index())
-        if (ks, ps) not in wanted:
-            wanted.append((ks, ps))
+    _add_exposed(wanted, expose, index, kept, systems)
     traced = {(at[o["block"][0]], o["block"][1]): o for o in plan["outputs"]}
     fn = {f["name"]: f for f in plan["functions"]}
     outputs = []

@@ -207,31 +207,35 @@ def split_key(text: str, key: str, where: str = "<yaml string>") -> Tuple[str, O
     return rest, snippet
 
 
-def parse_spec(snippet: Optional[str], where: str = "<yaml string>") -> RobustnessSpec:
-    """The :class:`RobustnessSpec` of a ``robustness:`` block (None or empty: the
-    defaults, nothing varied); InputError naming the key."""
+def parse_block(snippet: Optional[str], key: str, schema, where: str = "<yaml string>"):
+    """The ``schema`` dataclass of a top-level ``key:`` block cut by :func:`split_key`
+    (None or empty: the schema's defaults), loaded by ``yaml_load_typed``; InputError
+    naming the file and ``key.<field>``."""
     from pydrake.common.yaml import yaml_load_typed
 
     if snippet is None:
-        return RobustnessSpec()
-    doc = yaml.safe_load(snippet) or {}
-    body = doc.get("robustness")
+        return schema()
+    body = (yaml.safe_load(snippet) or {}).get(key)
     if body is None:
-        return RobustnessSpec()
+        return schema()
     if not isinstance(body, dict):
-        raise InputError(f"{where}: robustness: expected a mapping of RobustnessSpec fields "
-                         f"({', '.join(f.name for f in dataclasses.fields(RobustnessSpec))}), "
+        raise InputError(f"{where}: {key}: expected a mapping of {schema.__name__} fields "
+                         f"({', '.join(f.name for f in dataclasses.fields(schema))}), "
                          f"got {body!r}")
     try:
-        return yaml_load_typed(schema=RobustnessSpec, data=snippet, child_name="robustness",
-                               defaults=RobustnessSpec())
+        return yaml_load_typed(schema=schema, data=snippet, child_name=key,
+                               defaults=schema())
     except Exception as e:  # noqa: BLE001 - yaml_load_typed raises RuntimeError/ValueError
-        located = locate_schema_error(yaml.safe_dump(body), RobustnessSpec)
-        if located:
-            msg = f"robustness.{located}"
-        else:
-            msg = "robustness: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
+        located = locate_schema_error(yaml.safe_dump(body), schema)
+        msg = f"{key}.{located}" if located else \
+            f"{key}: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise InputError(f"{where}: {msg}") from e
+
+
+def parse_spec(snippet: Optional[str], where: str = "<yaml string>") -> RobustnessSpec:
+    """The :class:`RobustnessSpec` of a ``robustness:`` block (None or empty: the
+    defaults, nothing varied); InputError naming the key."""
+    return parse_block(snippet, "robustness", RobustnessSpec, where)
 
 
 def parse_vary(items) -> Dict[str, Optional[List[float]]]:

@@ -25,12 +25,9 @@ import math
 from dataclasses import dataclass
 from typing import Dict, Optional
 
-import yaml
-from pydrake.common.yaml import yaml_load_typed
 
 from se3drake.core.errors import InputError
-from se3drake.scenarios.common import locate_schema_error
-from se3drake.scenarios.robustness import split_key
+from se3drake.scenarios.robustness import parse_block, split_key
 from se3drake.scenarios.validation import read_scenario_text
 
 
@@ -156,23 +153,7 @@ def split_tune(text: str, where: str = "<yaml string>"):
 def parse_tune(snippet: Optional[str], where: str = "<yaml string>") -> TuneSpec:
     """The :class:`TuneSpec` of a ``tune:`` block (None or empty: the defaults), checked;
     InputError naming the file and ``tune.<field>``."""
-    if snippet is None:
-        return TuneSpec()
-    body = (yaml.safe_load(snippet) or {}).get("tune")
-    if body is None:
-        return TuneSpec()
-    if not isinstance(body, dict):
-        raise InputError(f"{where}: tune: expected a mapping of TuneSpec fields "
-                         f"({', '.join(f.name for f in dataclasses.fields(TuneSpec))}), "
-                         f"got {body!r}")
-    try:
-        spec = yaml_load_typed(schema=TuneSpec, data=snippet, child_name="tune",
-                               defaults=TuneSpec())
-    except Exception as e:  # noqa: BLE001 - yaml_load_typed raises RuntimeError/ValueError
-        located = locate_schema_error(yaml.safe_dump(body), TuneSpec)
-        msg = f"tune.{located}" if located else \
-            "tune: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
-        raise InputError(f"{where}: {msg}") from e
+    spec = parse_block(snippet, "tune", TuneSpec, where)
     try:
         return spec.check()
     except InputError as e:

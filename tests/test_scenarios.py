@@ -165,3 +165,18 @@ def test_a_run_that_meets_a_singularity_stops_with_time_and_state(tmp_path):
                         str(tmp_path / "o"), "--no-plots"], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 3 and "run stopped" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("side", ["tune:\n  samples: 2\n",
+                                  "robustness:\n  mass_scale: [0.9, 1.1]\n"])
+def test_a_file_of_only_a_side_block_is_the_default_scenario(tmp_path, side):
+    """A file holding only ``tune:`` or ``robustness:`` (and comments) is the neutral
+    default scenario with that block: every key at its default (it used to fail with
+    "expected str, bytes or os.PathLike object, not NoneType")."""
+    from se3drake.scenarios.tracking import Scenario
+    p = tmp_path / "only.yaml"
+    p.write_text("# a side block only\n" + side + "# end\n")
+    sc = load_scenario(p)
+    ref = Scenario()
+    assert sc.name == "only" and sc.vehicle == ref.vehicle
+    assert sc.translational == ref.translational and sc.tracker == ref.tracker

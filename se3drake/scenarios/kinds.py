@@ -33,6 +33,15 @@ __all__ = ["KINDS", "top_level_keys", "scenario_kind"]
 KINDS = ("position", "path", "formation")
 
 
+def is_empty_document(text: str) -> bool:
+    """The text holds no YAML node (nothing, or comments only): for a scenario, every
+    key at its default."""
+    try:
+        return yaml.compose(text, Loader=yaml.SafeLoader) is None
+    except yaml.YAMLError:
+        return False
+
+
 def top_level_keys(text: str) -> frozenset:
     """The (scalar) keys of the YAML document's top-level mapping, block or flow style;
     tags are ignored.  Empty when the text is not one valid YAML document holding a

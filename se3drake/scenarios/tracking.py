@@ -55,7 +55,7 @@ from se3drake.core.errors import InputError
 from se3drake.core.geometry import check_rotation, check_unit_quaternion, quat_to_rotation
 from se3drake.core.limits import check_magnitude
 from se3drake.scenarios.common import Simulation, Vehicle, _first_line, locate_schema_error
-from se3drake.scenarios.kinds import is_path_scenario_text, top_level_keys
+from se3drake.scenarios.kinds import is_empty_document, is_path_scenario_text, top_level_keys
 from se3drake.scenarios.robustness import RobustnessSpec, parse_spec, split_robustness
 from se3drake.scenarios.tune import parse_tune, split_tune
 from se3drake.scenarios.validation import (
@@ -251,6 +251,9 @@ def load_scenario(path=None, *, data=None) -> Scenario:
             msg = str(e)
             raise ScenarioError(msg if msg.startswith(f"{where}: ") else f"{where}: {msg}") \
                 from e
+    if is_empty_document(text):
+        # nothing left but the side blocks cut above: every key takes its default
+        text = "{}\n"
     try:      # ``vehicle: crazyflie`` (a vehicle file of diagrams/vehicles) expanded
         text = expand_vehicle_text(text, Path(path).parent if path is not None else None,
                                    include_drag=True)

@@ -97,21 +97,21 @@ def steppers_markdown(study: Dict[str, Any]) -> List[str]:
                      f"{_met(r['compiled_x_real_time'], r['target'])} |")
         done = [r for r in runs if "skipped" not in r]
         worst = max((r["compiled_over_bare"] for r in done), default=float("nan"))
-        over = [1e3 * r["duration_s"] * (1 / r["compiled_x_real_time"]
-                                         - 1 / r["bare_x_real_time"]) for r in done]
+        over = [r.get("overhead_ms", 1e3 * r["duration_s"] * (
+            1 / r["compiled_x_real_time"] - 1 / r["bare_x_real_time"])) for r in done]
         bare = [1e3 * r["duration_s"] / r["bare_x_real_time"] for r in done]
         met = [r["scenario"] for r in done if r["compiled_over_bare"] <= 1.2]
-        L += ["", f"*compiled / bare* at most {worst:.2f} (target: within 20 %: "
+        L += ["", "*compiled / bare*: medians of rounds of the two calls alone, adjacent, "
+              f"in alternating order; at most {worst:.2f} (target: within 20 %: "
               f"{'met' if len(met) == len(done) else f'met on {len(met)} of {len(done)}'})."
-              f"  What it is: a call's Python around the C run, {min(over, default=0):.2f} "
-              f"to {max(over, default=0):.2f} ms a call whatever the run's length (the "
+              f"  What it is: a call's Python around the C run, {min(over, default=0):.3f} "
+              f"to {max(over, default=0):.3f} ms a call (the difference of the medians; the "
               "initial state set by the loop's own helpers, the kept stepper found by "
               "comparing the scenario, the watch's numbers, the RunResult; its attitudes R "
               "are computed from the logged states on first read, so a run that does not "
               "read them does not pay for them), against the bare C runs' "
-              f"{min(bare, default=0):.2f} to {max(bare, default=0):.2f} ms: the shortest "
-              "runs have the largest ratio.  *first* pays for building the diagrams and "
-              "loading the library.", ""]
+              f"{min(bare, default=0):.2f} to {max(bare, default=0):.2f} ms.  *first* pays "
+              "for building the diagrams and loading the library.", ""]
     ch6 = study.get("chapter6")
     if ch6:
         d, s6 = ch6["drake"], ch6["stiff"]

@@ -205,10 +205,35 @@ def single_run_row(name, repeats=15, duration=None) -> Dict[str, Any]:
     simulate_run(sc, duration=T, progress=False)
     first = time.perf_counter() - t0
     med = {k: float(np.median(v)) for k, v in walls.items()}
+    ratio, overhead = _compiled_against_bare(sc, T, backend, repeats)
     return {"scenario": name, "duration_s": T, "steps": res.steps, "same": same,
             **{f"{k}_x_real_time": T / v for k, v in med.items()},
-            "first_x_real_time": T / first, "compiled_over_bare": med["compiled"] / med["bare"],
-            "target": SINGLE_RUN_TARGET}
+            "first_x_real_time": T / first, "compiled_over_bare": ratio,
+            "overhead_ms": overhead, "target": SINGLE_RUN_TARGET}
+
+
+def _compiled_against_bare(sc, T, backend, repeats):
+    """(median ``run(...)`` wall / median bare wall, median difference in ms) over
+    ``repeats`` rounds of the two calls alone, adjacent, in alternating order, after a
+    warm-up of each (no Drake run between them: a run of another workload before one
+    of them would charge it the caches' refill)."""
+    walls = {"compiled": [], "bare": []}
+    for i in range(repeats + 1):
+        for kind in ("compiled", "bare") if i % 2 else ("bare", "compiled"):
+            if kind == "bare":
+                st = compiled_run.take(sc, backend)
+                try:
+                    w, _ = _bare(st, sc, T)
+                finally:
+                    compiled_run.keep(sc, backend, st)
+            else:
+                t0 = time.perf_counter()
+                simulate_run(sc, duration=T, progress=False)
+                w = time.perf_counter() - t0
+            if i:                                   # round 0 warms both up
+                walls[kind].append(w)
+    c, b = (np.array(walls[k]) for k in ("compiled", "bare"))
+    return float(np.median(c) / np.median(b)), 1e3 * float(np.median(c) - np.median(b))
 
 
 def chapter6_row(repeats=3, duration=None, reference=True) -> Dict[str, Any]:

@@ -237,3 +237,14 @@ def test_the_overshoot_weight_charges_a_receding_distance():
     e = np.array([[1.0, 0.0, 0.0], [0.2, 0.1, 0.0], [-0.3, 0.4, 0.0], [0.0, 0.0, 0.0]])
     assert _overshoot(e) == pytest.approx(0.3) and _overshoot(e[[3, 0]]) is None
     assert rec["overshoot_m"] is None or rec["overshoot_m"] >= 0.0
+
+
+def test_a_path_following_file_is_refused_naming_what_the_verb_takes(capsys):
+    """tune on a path-following file: exit 2, one line saying it takes position-loop
+    scenarios (not formations, which linearize and delay-margin also take)."""
+    path = scenario_file("thesis/fig3_4_path_circle_alpha3")
+    assert cli(["tune", str(path)]) == EXIT_INPUT
+    err = capsys.readouterr().err
+    assert "takes position-loop scenarios" in err and "formations" not in err
+    assert cli(["linearize", str(path)]) == EXIT_INPUT
+    assert "position-loop scenarios (and formations)" in capsys.readouterr().err

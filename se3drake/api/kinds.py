@@ -65,6 +65,10 @@ def drake_stepper(stepper, what):
         sys.stderr.write(fallback_notice(f"it runs position-loop scenarios, not {what}"))
 
 
+#: the verbs beyond simulate that take a formation file too (FormationKind's own).
+FORMATION_VERBS = ("linearize", "delay-margin")
+
+
 class ScenarioKind:
     """One kind of scenario file: the steps every verb goes through (see the module)."""
 
@@ -291,8 +295,9 @@ class PathFollowingKind(ScenarioKind):
         return dump_path_scenario(sc)
 
     def not_for(self, verb, path):
+        also = " (and formations)" if verb in FORMATION_VERBS else ""
         return InputError(f"{path}: is a path-following scenario (a top-level path: "
-                          f"block); {verb} takes position-loop scenarios (and formations)")
+                          f"block); {verb} takes position-loop scenarios{also}")
 
     def linearize(self, sc, path=None):
         raise self.not_for("linearize", path)

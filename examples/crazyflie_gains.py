@@ -259,7 +259,32 @@ show(fig, "runs")
 
 # %% [markdown]
 # Both settle; the scaled thesis gains ring (the light damping of the linearisation) and
-# tilt the vehicle further.  The same study from the command line:
+# tilt the vehicle further.
+#
+# ## 6. Let the tuner choose
+#
+# `s.tune` chooses the translational gains and K_R, K_Omega that minimise the mean
+# position error and effort over the scenario's start and random attitudes, with the
+# exact gradient (forward sensitivities of the compiled loop) and inside the laws'
+# conditions (Section 5.1's `M1 < M2/2`, a thrust floor): every gain it returns passes
+# the laws' own checks.  It starts here from the scaled thesis gains; the held-out runs
+# (other random attitudes) are the honest before/after.
+
+# %%
+tuned = s.tune(scaled, samples=1 if QUICK else 15, held_out=2 if QUICK else 8,
+               iterations=2 if QUICK else 8, duration=T, progress=False)
+comp = tuned.data["comparison"]
+for label in ("before", "after"):
+    h = comp[label]["held_out_runs"]
+    print(f"{label:6s} held-out mean cost {h['mean_cost']:.4g}, settled {h['settled']}/"
+          f"{h['runs']}, verdict {comp[label]['verdict']}")
+print({k: round(v, 4) for k, v in tuned.gains.items()})
+lin = s.linearize(tuned.scenario)
+print(f"tuned loop: {lin.verdict}, spectral abscissa {lin.spectral_abscissa:.3f} 1/s")
+
+# %% [markdown]
+# The same study from the command line:
 #
 #     se3drake linearize vehicles/hover_crazyflie --out out/cf_lin
 #     se3drake simulate vehicles/hover_crazyflie --out out/cf --meshcat
+#     se3drake tune vehicles/hover_crazyflie --samples 15 --out out/cf_tune

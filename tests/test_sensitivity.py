@@ -15,11 +15,11 @@ loop, upside down, 2 s unless said):
 * the gradient equals Drake's own forward-mode derivative: the scalar-generic diagram
   converted with ``ToAutoDiffXd()``, the chosen parameters set as AutoDiffXd through the
   blocks' ``use_runtime_parameters`` protocol, the cost a state of the diagram, integrated
-  by ``Simulator_[AutoDiffXd]`` with runge_kutta5 at accuracy 1e-8 (a different
-  integrator, without the per-step projection), against this integrator at 1e-10: each
-  entry to 1e-6 of the gradient's norm (measured: 3e-7 on Figure 5.2 over 0.5 s, 4e-8
-  per entry on Figure 5.6 over 2 s; AutoDiffXd at 1e-11 and this integrator at 1e-9
-  over 2 s: 2e-9 per entry at most on both, after 36 s of AutoDiffXd simulation).
+  by ``Simulator_[AutoDiffXd]`` with runge_kutta5 (a different integrator, without the
+  per-step projection), against this integrator at 1e-10: each entry to 1e-6 relative
+  (measured: 4e-7 at most on Figure 5.2 over 0.5 s with AutoDiffXd at 1e-10, 4e-8 on
+  Figure 5.6 over 2 s at 1e-8; AutoDiffXd at 1e-11 and this integrator at 1e-9 over
+  2 s: 2e-9 at most on both, after 36 s of AutoDiffXd simulation).
 * every operation the program can hold has its derivative as tangent (central
   differences of the generated values), and a kink takes AutoDiffXd's branch.
 """
@@ -225,8 +225,10 @@ def test_the_gradient_is_the_central_difference_of_the_cost(name):
 
 
 #: (duration, Drake's runge_kutta5 accuracy): the AutoDiffXd diagram costs 1-2.5 ms per
-#: derivative evaluation, so Figure 5.2's stiff flip (K_R = 200) is checked over 0.5 s.
-AUTODIFF = {"thesis/fig5_2_rotation_upside_down": (0.5, 1e-8),
+#: derivative evaluation, so Figure 5.2's stiff flip (K_R = 200) is checked over 0.5 s,
+#: at 1e-10 (its M1 derivative, 1 % of the gradient there, agrees to 7e-6 at 1e-9 and
+#: 4e-7 at 1e-10: the AutoDiffXd run's own error; 4.9 s of AutoDiffXd simulation).
+AUTODIFF = {"thesis/fig5_2_rotation_upside_down": (0.5, 1e-10),
             "thesis/fig5_6_quaternion_upside_down": (2.0, 1e-8)}
 
 
@@ -237,9 +239,8 @@ def test_the_gradient_is_drakes_autodiff_derivative_of_the_cost(name, monkeypatc
     monkeypatch.setattr(sys.modules[__name__], "DURATION", duration)
     J, dJ = _autodiff_cost(_scenario(name), CASES[name], COST, accuracy)
     assert r.cost == pytest.approx(J, rel=1e-6)
-    # each entry to 1e-6 of the gradient's size (Figure 5.2's M1 derivative is 1 % of it
-    # at 0.5 s, its own relative error there the AutoDiffXd run's, ~3e-5 at 1e-8)
-    assert np.all(np.abs(r.gradient - dJ) <= 1e-6 * np.linalg.norm(dJ)), (r.gradient, dJ)
+    # every entry to 1e-6 relative
+    assert np.all(np.abs(r.gradient - dJ) <= 1e-6 * np.abs(dJ)), (r.gradient, dJ)
 
 
 # -- the names -----------------------------------------------------------------------

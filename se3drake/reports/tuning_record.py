@@ -10,7 +10,7 @@ import io
 import math
 import sys
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict
 
 from se3drake.core.files import analysis_dir
 from se3drake.core.outputs import atomic_write_bytes, atomic_write_text, strict_json

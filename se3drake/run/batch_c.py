@@ -121,6 +121,16 @@ static double se3_step_target(double t, double te, double boundary, double max_s
   }
   return target;
 }
+
+/* the run watch's state entries (cfg's list after the logged functions and the whole
+   state) all finite: checked between two AdvanceTo calls */
+static int se3_watched_finite(const double* cfg, int nfun, int nwhole, const double* x) {
+  const int L = (int)cfg[18 + nfun + nwhole];
+  const double* sidx = cfg + 19 + nfun + nwhole;
+  for (int i = 0; i < L; ++i)
+    if (!isfinite(x[(int)sidx[i]])) return 0;
+  return 1;
+}
 """
 
 _RUNNER = r"""
@@ -384,12 +394,7 @@ int se3_run(const double* cfg, const double* bounds, int nb, double* st, double*
     }
     st[4] = b + 1;
     /* between AdvanceTo calls: the state finite, the step budget, the watch */
-    {
-      const int L = (int)cfg[18 + nfun + nwhole];
-      const double* sidx = cfg + 19 + nfun + nwhole;
-      for (int i = 0; i < L; ++i)
-        if (!isfinite(x[(int)sidx[i]])) { code = 8; goto done; }
-    }
+    if (!se3_watched_finite(cfg, nfun, nwhole, x)) { code = 8; goto done; }
     if (st[2] > cfg[13]) { code = 9; goto done; }
     code = se3_check(cfg, st, x, st[0], wall0, tf, z, y, g);
     if (code) goto done;

@@ -309,12 +309,7 @@ int se3_stiff_run(const se3s_lib_t* L, const double* cfg, const double* bounds, 
       if (t >= boundary) break;
     }
     st[4] = b + 1;
-    {
-      const int L = (int)cfg[18 + nfun + nwhole];
-      const double* sidx = cfg + 19 + nfun + nwhole;
-      for (int i = 0; i < L; ++i)
-        if (!isfinite(x[(int)sidx[i]])) { code = 8; goto done; }
-    }
+    if (!se3_watched_finite(cfg, nfun, nwhole, x)) { code = 8; goto done; }
     if (st[2] > cfg[13]) { code = 9; goto done; }
     code = se3s_check(L, cfg, st, x, st[0], wall0, tf, z, y, R->g);
     if (code) goto done;

@@ -173,6 +173,20 @@ def _bare(stepper, sc, T):
     return time.perf_counter() - t0, out
 
 
+def _timed_call(kind, sc, T, backend) -> float:
+    """Wall time (s) of one run of ``sc`` for ``T`` s: ``bare`` (the kept stepper's
+    integrator alone, :func:`_bare`) or a whole ``run(...)`` on ``kind``'s stepper."""
+    if kind == "bare":
+        st = compiled_run.take(sc, backend)
+        try:
+            return _bare(st, sc, T)[0]
+        finally:
+            compiled_run.keep(sc, backend, st)
+    t0 = time.perf_counter()
+    simulate_run(sc, duration=T, progress=False, stepper=kind)
+    return time.perf_counter() - t0
+
+
 def single_run_row(name, repeats=15, duration=None) -> Dict[str, Any]:
     """Real-time factors of one run: ``drake``, ``compiled`` (``run(...)``, its runner
     kept), ``bare``, ``first`` (a run that builds its runner); medians of ``repeats``
@@ -189,17 +203,7 @@ def single_run_row(name, repeats=15, duration=None) -> Dict[str, Any]:
     walls = {"drake": [], "compiled": [], "bare": []}
     for i in range(repeats):
         for kind in ("drake", "compiled", "bare") if i % 2 else ("drake", "bare", "compiled"):
-            if kind == "bare":
-                st = compiled_run.take(sc, backend)
-                try:
-                    w, _ = _bare(st, sc, T)
-                finally:
-                    compiled_run.keep(sc, backend, st)
-                walls["bare"].append(w)
-                continue
-            t0 = time.perf_counter()
-            simulate_run(sc, duration=T, progress=False, stepper=kind)
-            walls[kind].append(time.perf_counter() - t0)
+            walls[kind].append(_timed_call(kind, sc, T, backend))
     compiled_run.forget()
     t0 = time.perf_counter()
     simulate_run(sc, duration=T, progress=False)
@@ -220,16 +224,7 @@ def _compiled_against_bare(sc, T, backend, repeats):
     walls = {"compiled": [], "bare": []}
     for i in range(repeats + 1):
         for kind in ("compiled", "bare") if i % 2 else ("bare", "compiled"):
-            if kind == "bare":
-                st = compiled_run.take(sc, backend)
-                try:
-                    w, _ = _bare(st, sc, T)
-                finally:
-                    compiled_run.keep(sc, backend, st)
-            else:
-                t0 = time.perf_counter()
-                simulate_run(sc, duration=T, progress=False)
-                w = time.perf_counter() - t0
+            w = _timed_call(kind, sc, T, backend)
             if i:                                   # round 0 warms both up
                 walls[kind].append(w)
     c, b = (np.array(walls[k]) for k in ("compiled", "bare"))

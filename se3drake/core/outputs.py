@@ -322,6 +322,15 @@ class OutputDir:
         return list(self._written)
 
     # -- commit ----------------------------------------------------------------------
+    def commit_summary(self, name: str, data: Dict[str, Any], *, indent: int = 2,
+                       absent: Optional[Dict[str, str]] = None):
+        """The run's summary ``name`` written last, as :func:`strict_json` of ``data``
+        with ``data["files"]`` every file of the run (the summary included), then
+        :meth:`commit` (the summary renamed into place last).  Returns commit's files."""
+        data["files"] = self.written + [name]
+        self.write_text(name, strict_json(data, indent=indent, absent=absent))
+        return self.commit(summary_name=name)
+
     def commit(self, summary_name: Optional[str] = None, keep: Iterable[str] = ()):
         """Move the staged files into place: the old summary is removed first, the new
         one is renamed last; this verb's earlier files that this run did not write are

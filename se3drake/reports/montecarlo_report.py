@@ -224,10 +224,8 @@ def write_report(result: Dict[str, Any], out_dir, scenario: Scenario,
             lines += ["![unwinding](unwinding.png)", ""]
         out.write_text("montecarlo.md", "\n".join(lines))
         paths["md"] = out.path / "montecarlo.md"
-        data["files"] = out.written + ["montecarlo.json"]
-        out.write_text("montecarlo.json", strict_json(data, indent=1))
         paths["json"] = out.path / "montecarlo.json"
-        out.commit(summary_name="montecarlo.json")
+        out.commit_summary("montecarlo.json", data, indent=1)
     finally:
         out.discard()
     return paths

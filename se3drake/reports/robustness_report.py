@@ -31,7 +31,7 @@ from typing import Any, Dict, List
 import numpy as np
 
 from se3drake.reports.figure import new_figure
-from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare, strict_json
+from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare
 from se3drake.reports.montecarlo_report import write_failures
 from se3drake.scenarios.robustness import UNITS, RobustnessSpec
 from se3drake.scenarios.tracking import Scenario
@@ -269,11 +269,8 @@ def write_report(summary: Dict[str, Any], out_dir, scenario: Scenario, spec: Rob
         paths["envelope_png"] = out.path / "envelope.png"
         out.write_text("robustness.md", "\n".join(summary_markdown(summary)))
         paths["md"] = out.path / "robustness.md"
-        data = dict(summary)
-        data["files"] = out.written + ["robustness.json"]
-        out.write_text("robustness.json", strict_json(data, indent=1))
         paths["json"] = out.path / "robustness.json"
-        out.commit(summary_name="robustness.json")
+        out.commit_summary("robustness.json", dict(summary), indent=1)
     finally:
         out.discard()
     return paths

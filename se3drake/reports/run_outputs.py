@@ -278,9 +278,7 @@ def write_outputs(res: RunResult, out_dir, plots=True, meshcat=False,
             write_animation(out.path_for("animation.html"), res.t, res.x, res.R,
                             thrust=res.u[:, 0], title=sc.name,
                             hover_thrust=sc.vehicle.mass * sc.vehicle.gravity)
-        summary["files"] = out.written + ["summary.json"]
-        out.write_json("summary.json", summary, absent=ABSENT_MEANINGS)
-        out.commit(summary_name="summary.json")
+        out.commit_summary("summary.json", summary, absent=ABSENT_MEANINGS)
     finally:
         out.discard()
     return summary

@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 import yaml
 
-from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare, strict_json
+from se3drake.core.outputs import OutputDir, atomic_write_bytes, prepare
 from se3drake.reports.figure import new_figure
 from se3drake.scenarios.show import show_position_text
 from se3drake.scenarios.tune import TuneSpec
@@ -223,11 +223,8 @@ def write_report(result: Dict[str, Any], out_dir, spec: TuneSpec,
         out.write_text("tune.md", "\n".join(markdown(result) + ["![cost over the evaluations]"
                                                                 "(cost.png)", ""]))
         paths["md"] = out.path / "tune.md"
-        data = json_data(result)
-        data["files"] = out.written + ["tune.json"]
-        out.write_text("tune.json", strict_json(data, indent=1))
         paths["json"] = out.path / "tune.json"
-        out.commit(summary_name="tune.json")
+        out.commit_summary("tune.json", json_data(result), indent=1)
     finally:
         out.discard()
     return paths

@@ -15,10 +15,11 @@ The slot map
     The loop is compiled once for a *generic* copy of the scenario (every free entry
     times a distinct factor near 1, so no free entry is 0 or 1 and no two are equal:
     each is its own slot, :mod:`se3drake.run.compiled_params`).  For a gains vector g,
-    :meth:`SlotMap.slots` builds the scenario's blocks for g (``se3drake.run.simulate.build``,
-    the float loop, 2 ms) and reads their run-time parameters into those slots: the
-    derived ones (``translational.law.K1_over_K2``, computed by the law as the loop
-    computes it) included.  The Jacobian d slots / d g is the central difference of
+    :meth:`GainMap.values` computes the tuned blocks' run-time parameters for g as the
+    blocks compute them, without building one (``se3drake.run.simulate.parameter_values``,
+    0.2-0.3 ms; building the float loop took 2.4-6 ms), and :meth:`GainMap.write` puts
+    them into those slots: the derived ones (``translational.law.K1_over_K2``, computed
+    by the law as the loop computes it) included.  The Jacobian d slots / d g is the central difference of
     that purely algebraic map with ``h = 1e-7 max(1, |g_i|)`` (the map is rational in
     g, so its truncation error is O(h^2) and its rounding error about 1e-9 relative;
     the identity entries come out exact to that).
@@ -42,8 +43,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from se3drake.core.errors import InputError
-from se3drake.run.compiled_params import block_parameters
-from se3drake.run.simulate import build
+from se3drake.run.simulate import parameter_values
 from se3drake.scenarios.tracking import Scenario, controller_value
 
 #: the tracker gains the default set tunes, by law (its run-time parameters).
@@ -165,15 +165,13 @@ class GainMap:
         self.stages = sorted({g.stage for g in self.gains})
 
     def values(self, g) -> Dict[str, np.ndarray]:
-        """{full name: flat float array} of the tuned blocks built for the gains ``g``
-        (ValueError when a law refuses them)."""
+        """{full name: flat float array} of the tuned blocks' run-time parameters for the
+        gains ``g``, computed as the blocks compute them but without building one
+        (:func:`se3drake.run.simulate.parameter_values`; ValueError when a law refuses
+        them)."""
         sc = with_gains(self.base, self.gains, g)
-        out = {}
-        for s in build(sc, log=True).diagram.GetSystems():
-            if s.get_name() in self.stages:
-                for k, v in block_parameters(s).items():
-                    out[f"{s.get_name()}.{k}"] = np.asarray(v, dtype=float).reshape(-1)
-        return out
+        return {k: np.asarray(v, dtype=float).reshape(-1)
+                for k, v in parameter_values(sc).items() if k.split(".")[0] in self.stages}
 
     def jacobian(self, g) -> Dict[str, np.ndarray]:
         """{full name: d flat / d g (size, len(g))} (module doc)."""

@@ -21,7 +21,7 @@ from se3drake.scenarios.kinds import is_formation_file, is_path_scenario_text
 from se3drake.scenarios.robustness import RobustnessSpec, with_overrides
 from se3drake.scenarios.tracking import load_scenario
 from se3drake.scenarios.vehicles import is_vehicle_file
-from se3drake.studies import montecarlo_runner
+from se3drake.run import simulate
 from se3drake.studies.montecarlo_runner import SampleRunner
 from se3drake.studies.robustness import RobustnessSetup, in_place_runner
 
@@ -122,7 +122,7 @@ def test_a_retargeted_runner_builds_nothing_and_runs_the_sample_of_its_own_runne
     own = []
     for ic in ics:
         own.append(SampleRunner(setup.scenario(base, ic), 2.0).simulate(ic))
-    monkeypatch.setattr(montecarlo_runner, "build", no_build)
+    monkeypatch.setattr(simulate, "build", no_build)     # what set_loop_parameters builds with
     for ic, ref in zip(ics, own):
         assert runner.retarget(setup.scenario(base, ic))
         rec = runner.simulate(ic)

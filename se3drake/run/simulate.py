@@ -23,6 +23,7 @@ from se3drake.core.limits import check_duration
 from se3drake.core.parameters import without_runtime_values
 from se3drake.loops.position_loop import build_position_loop, position_loop_parameters
 from se3drake.run.compiled import compile_loop
+from se3drake.run.compiled_params import parameter_names
 from se3drake.run.compiled_build import CompileError
 from se3drake.run.batch import SIMULATE_STEPPERS, check_stepper
 from se3drake.run.compiled_run import fallback_notice, keep, stepper_for
@@ -85,6 +86,25 @@ def parameter_values(scenario: Scenario) -> Dict[str, np.ndarray]:
                                     scenario.extraction, scenario.tracker,
                                     target_position=scenario.target_position,
                                     **_loop_options(scenario))
+
+
+def set_loop_parameters(loop, scenario: Scenario, covered: Optional[bool] = None) -> bool:
+    """Give a compiled loop ``scenario``'s run-time parameters: computed as its blocks'
+    constructors compute them, no block built (:func:`parameter_values`; building
+    Python LeafSystems costs milliseconds and leaks memory), when that gives every
+    parameter of the loop, else read from the scenario's float loop, built.  Returns
+    whether it was covered (pass it back as ``covered`` to skip the check).
+
+    Raises:
+        ParameterError: ``scenario`` is another structure than the loop's."""
+    values = parameter_values(scenario)
+    if covered is None:
+        covered = set(parameter_names(loop.plan)) <= values.keys()
+    if covered:
+        loop.set_parameter_values(values)
+    else:
+        loop.set_parameters(build(scenario, log="state").diagram)
+    return covered
 
 
 def scenario_key(scenario: Scenario, log=True) -> str:

@@ -78,10 +78,10 @@ from se3drake.run.compiled_params import ParameterError, parameter_names
 from se3drake.run.compiled_run import REFERENCE_OUTPUT, expose_for
 from se3drake.run.simulate import (
     LoopRunner,
-    build,
     configure_simulator,
     parameter_values,
     scenario_key,
+    set_loop_parameters,
 )
 from se3drake.run.summary import SETTLING_RADIUS, _hovers, settling_time
 from se3drake.run.watch import RunWatch
@@ -273,16 +273,7 @@ class SampleRunner:
         before = self.loop.system.parameter_vector()
         try:
             validate(scenario)
-            # the blocks' values computed as their constructors do, without building
-            # them (building Python LeafSystems per sample costs time and leaks memory);
-            # a loop with a parameter that computation does not give: built
-            values = parameter_values(scenario)
-            if self._covered is None:
-                self._covered = set(parameter_names(self.loop.plan)) <= values.keys()
-            if self._covered:
-                self.loop.set_parameter_values(values)
-            else:
-                self.loop.set_parameters(build(scenario, log="state").diagram)
+            self._covered = set_loop_parameters(self.loop, scenario, self._covered)
             self._goals(scenario)
         except ParameterError:
             self.loop.system.set_parameter_vector(before)

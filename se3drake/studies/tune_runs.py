@@ -34,7 +34,7 @@ import numpy as np
 from se3drake.core.errors import InputError
 from se3drake.run.batch import COMPLETED, CompiledIntegrator, unsupported
 from se3drake.run.compiled_params import ParameterError
-from se3drake.run.simulate import LoopRunner, build, scenario_key
+from se3drake.run.simulate import LoopRunner, scenario_key, set_loop_parameters
 from se3drake.run.summary import SETTLING_RADIUS, settling_time
 from se3drake.scenarios.robustness import RobustnessSpec
 from se3drake.scenarios.tracking import Scenario, controller_value
@@ -120,7 +120,6 @@ class Evaluator:
         self.runs = []
         for sc, ic in runs:
             gsc = generic(sc, self.gains)
-            diagram = _float_diagram(gsc)
             base_key = scenario_key(gsc, True)
             entry, key = None, base_key
             for k in range(len(self.loops) + 1):      # one loop per structure
@@ -129,7 +128,7 @@ class Evaluator:
                 if entry is None:
                     break
                 try:
-                    entry["loop"].set_parameters(diagram)
+                    set_loop_parameters(entry["loop"], gsc)
                     break
                 except ParameterError:
                     entry = None
@@ -155,7 +154,7 @@ class Evaluator:
                 self.loops[key] = entry
             runner, loop = entry["runner"], entry["loop"]
             # this run's parameters (its plant, wind...) and its initial state
-            loop.set_parameters(diagram)
+            set_loop_parameters(loop, gsc)
             vector = loop.system.parameter_vector()
             ctx = entry["context"]
             runner.initialize(ctx, dataclasses.replace(
@@ -265,12 +264,6 @@ def _slots(plan, names) -> List[int]:
     sn = plan["system_names"]
     rows = {f"{sn[p['block']]}.{p['name']}": p for p in plan.get("parameters", ())}
     return [rows[n]["offset"] + j for n in names for j in range(len(rows[n]["groups"]))]
-
-
-def _float_diagram(scenario: Scenario):
-    """The float loop of a scenario (its blocks' run-time parameters), as the compiled
-    loop was built (``log=True``)."""
-    return build(scenario, log=True).diagram
 
 
 # --------------------------------------------------------------------------
